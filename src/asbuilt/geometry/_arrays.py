@@ -1,0 +1,84 @@
+"""Validation of the arrays held by asbuilt's value types.
+
+Every value type stores read-only numpy arrays. These helpers convert, check and freeze them, and
+raise :class:`~asbuilt.errors.InvalidValueError` naming the field, the expected and the actual shape.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from asbuilt.errors import InvalidValueError
+
+ShapeSpec = Sequence[int | None]
+
+
+def _shape_text(shape: ShapeSpec) -> str:
+    return "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+
+
+def frozen_array(
+    value: npt.ArrayLike,
+    field: str,
+    shape: ShapeSpec,
+    *,
+    dtype: npt.DTypeLike = np.float64,
+    allow_nan: bool = False,
+    owner: str = "",
+) -> np.ndarray:
+    """Return ``value`` as a read-only C-contiguous array of ``dtype`` after checking its shape.
+
+    Parameters
+    ----------
+    value : array_like
+        The data.
+    field : str
+        Field name used in error messages, e.g. ``"points_mm"``.
+    shape : sequence of int or None
+        Expected shape; ``None`` matches any length on that axis.
+    dtype : numpy dtype
+        Target dtype. Floating targets are checked for finiteness.
+    allow_nan : bool
+        Accept NaN (never infinity) in floating arrays: NaN marks "no value".
+    owner : str
+        Type name used in error messages.
+
+    Raises
+    ------
+    InvalidValueError
+        Wrong shape, a value that cannot be converted, or non-finite numbers.
+    """
+    where = f"{owner}.{field}" if owner else field
+    try:
+        array = np.array(value, dtype=dtype, copy=True, order="C")
+    except (TypeError, ValueError) as exc:
+        raise InvalidValueError(f"{where}: cannot convert to {np.dtype(dtype).name} array ({exc})") from None
+    if array.ndim != len(shape) or any(e is not None and e != a for e, a in zip(shape, array.shape, strict=False)):
+        raise InvalidValueError(
+            f"{where}: expected shape {_shape_text(shape)}, got {tuple(array.shape)}"
+        )
+    if np.issubdtype(array.dtype, np.floating):
+        if allow_nan:
+            bad = np.isinf(array)
+        else:
+            bad = ~np.isfinite(array)
+        if bad.any():
+            kind = "infinite" if allow_nan else "non-finite (NaN or inf)"
+            raise InvalidValueError(f"{where}: {int(bad.sum())} {kind} value(s)")
+    array.setflags(write=False)
+    return array
+
+
+def frozen_optional(
+    value: npt.ArrayLike | None,
+    field: str,
+    shape: ShapeSpec,
+    **kwargs: object,
+) -> np.ndarray | None:
+    """Like :func:`frozen_array` but passes ``None`` through."""
+    if value is None:
+        return None
+    return frozen_array(value, field, shape, **kwargs)  # type: ignore[arg-type]
