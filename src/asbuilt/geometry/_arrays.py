@@ -17,7 +17,8 @@ ShapeSpec = Sequence[int | None]
 
 
 def _shape_text(shape: ShapeSpec) -> str:
-    return "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+    parts = ["N" if s is None else str(s) for s in shape]
+    return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
 
 
 def frozen_array(

@@ -101,7 +101,8 @@ class Mesh:
         import open3d as o3d
 
         mesh = o3d.geometry.TriangleMesh(
-            o3d.utility.Vector3dVector(self.vertices_mm), o3d.utility.Vector3iVector(self.faces.astype(np.int32))
+            o3d.utility.Vector3dVector(np.array(self.vertices_mm)),
+            o3d.utility.Vector3iVector(self.faces.astype(np.int32)),
         )
         if self.vertex_colors is not None:
             mesh.vertex_colors = o3d.utility.Vector3dVector(self.vertex_colors / 255.0)

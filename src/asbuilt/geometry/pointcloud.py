@@ -108,7 +108,7 @@ class PointCloud:
         import open3d as o3d
 
         valid = self.valid_mask
-        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.points_mm[valid]))
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(self.points_mm[valid])))
         if self.normals is not None:
             pcd.normals = o3d.utility.Vector3dVector(np.nan_to_num(self.normals[valid]))
         if self.colors is not None:
