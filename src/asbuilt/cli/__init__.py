@@ -1,0 +1,1 @@
+"""The ``asbuilt`` command line: a thin shell over :mod:`asbuilt.pipelines` (see ``app.py``)."""

@@ -1,0 +1,87 @@
+"""The ``asbuilt`` command: global options, command groups, and the mapping of errors to exit codes.
+
+Exit codes are documented in :mod:`asbuilt.errors` and the README.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from collections.abc import Sequence
+
+import click
+import typer
+
+from asbuilt import __version__
+from asbuilt.cli import _console
+from asbuilt.cli.demo import demo_command
+from asbuilt.cli.synth import synth_command
+from asbuilt.errors import EXIT_INTERNAL, EXIT_USAGE, AsbuiltError
+
+app = typer.Typer(
+    name="asbuilt",
+    help="Vision-based dimensional inspection and reverse engineering.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"asbuilt {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _global_options(
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logs, tracebacks of internal errors."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Only errors."),
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """Vision-based dimensional inspection and reverse engineering."""
+    _console.configure(verbose=verbose, quiet=quiet)
+
+
+app.command("synth")(synth_command)
+app.command("demo")(demo_command)
+
+
+def run(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI with ``argv`` (default ``sys.argv[1:]``) and return the exit code.
+
+    Library warnings (``AsbuiltWarning``) are shown once each; commands that write JSON also store them
+    in their result's ``warnings`` list.
+    """
+    command = typer.main.get_command(app)
+    args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            command.main(args=args, prog_name="asbuilt", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        return int(exc.exit_code)
+    except click.exceptions.Abort:
+        _console.info("aborted")
+        return 130
+    except click.ClickException as exc:
+        exc.show()
+        return exc.exit_code if exc.exit_code else EXIT_USAGE
+    except AsbuiltError as exc:
+        _console.error(exc)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        _console.info("interrupted")
+        return 130
+    except Exception as exc:
+        _console.internal_error(exc)
+        return EXIT_INTERNAL
+    return 0
+
+
+def main() -> None:
+    """Console-script entry point."""
+    sys.exit(run())
