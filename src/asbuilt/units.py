@@ -12,7 +12,7 @@ from typing import Literal, get_args
 
 from asbuilt.errors import InputError, UnitsWarning
 
-__all__ = ["IN", "M", "MM", "UM", "LengthUnit", "check_extent_plausible", "mm_per_unit", "to_mm"]
+__all__ = ["IN", "MM", "UM", "LengthUnit", "M", "check_extent_plausible", "mm_per_unit", "to_mm"]
 
 MM = 1.0
 UM = 1e-3 * MM

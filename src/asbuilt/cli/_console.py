@@ -81,6 +81,11 @@ def internal_error(exc: BaseException) -> None:
         _stderr.print("This is a bug in asbuilt. Run again with -v for the traceback and report it.")
 
 
+def out(text: str) -> None:
+    """A plain result line on stdout (e.g. ``--version``)."""
+    _stdout.out(text)
+
+
 def emit_json(payload: Any) -> None:
     """Print a machine-readable result on stdout (``--json``)."""
     _stdout.out(json.dumps(payload, indent=2, allow_nan=False, default=str))

@@ -8,6 +8,7 @@ from __future__ import annotations
 import sys
 import warnings
 from collections.abc import Sequence
+from typing import Annotated
 
 import click
 import typer
@@ -30,17 +31,17 @@ app = typer.Typer(
 
 def _version(value: bool) -> None:
     if value:
-        print(f"asbuilt {__version__}")
+        _console.out(f"asbuilt {__version__}")
         raise typer.Exit()
 
 
 @app.callback()
 def _global_options(
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logs, tracebacks of internal errors."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="Only errors."),
-    version: bool = typer.Option(
-        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
-    ),
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Debug logs, tracebacks of internal errors.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Only errors.")] = False,
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
+    ] = False,
 ) -> None:
     """Vision-based dimensional inspection and reverse engineering."""
     _console.configure(verbose=verbose, quiet=quiet)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -11,10 +12,10 @@ from asbuilt.errors import InputError
 
 
 def synth_command(
-    kind: str = typer.Argument(..., help="Dataset kind: photo, views, rgbd or projector."),
-    outdir: Path = typer.Argument(..., help="Folder to write (replaced when the run succeeds)."),
-    seed: int = typer.Option(0, "--seed", help="Random seed: the same seed gives the same dataset."),
-    json_output: bool = typer.Option(False, "--json", help="Print the dataset summary as JSON on stdout."),
+    kind: Annotated[str, typer.Argument(help="Dataset kind: photo, views, rgbd or projector.")],
+    outdir: Annotated[Path, typer.Argument(help="Folder to write (replaced when the run succeeds).")],
+    seed: Annotated[int, typer.Option("--seed", help="Random seed: the same seed gives the same dataset.")] = 0,
+    json_output: Annotated[bool, typer.Option("--json", help="Print the dataset summary as JSON on stdout.")] = False,
 ) -> None:
     """Render a synthetic dataset (images + truth.json) from a seeded scene."""
     from asbuilt.io.rundir import staged_output_dir

@@ -62,10 +62,7 @@ def frozen_array(
             f"{where}: expected shape {_shape_text(shape)}, got {tuple(array.shape)}"
         )
     if np.issubdtype(array.dtype, np.floating):
-        if allow_nan:
-            bad = np.isinf(array)
-        else:
-            bad = ~np.isfinite(array)
+        bad = np.isinf(array) if allow_nan else ~np.isfinite(array)
         if bad.any():
             kind = "infinite" if allow_nan else "non-finite (NaN or inf)"
             raise InvalidValueError(f"{where}: {int(bad.sum())} {kind} value(s)")

@@ -1,0 +1,41 @@
+"""The CLI shell: version, usage errors and the mapping of errors to documented exit codes."""
+
+from __future__ import annotations
+
+import pytest
+
+from asbuilt import __version__
+from asbuilt.cli.app import run
+from asbuilt.errors import EXIT_USAGE, InputError
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    assert run(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"asbuilt {__version__}"
+
+
+def test_help_lists_commands(capsys: pytest.CaptureFixture[str]) -> None:
+    assert run(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert "synth" in out and "demo" in out
+
+
+def test_unknown_option_is_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert run(["synth", "--no-such-option"]) == EXIT_USAGE
+    assert "No such option" in capsys.readouterr().err
+
+
+def test_unknown_dataset_kind_is_input_error(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = run(["synth", "nonsense", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == InputError.exit_code
+    assert "unknown dataset kind 'nonsense'" in err and "hint:" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_output_folder_that_is_a_file(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "out"
+    target.write_text("keep me")
+    assert run(["-q", "synth", "photo", str(target)]) == InputError.exit_code
+    assert "exists and is a file" in capsys.readouterr().err
+    assert target.read_text() == "keep me"

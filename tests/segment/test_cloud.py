@@ -1,0 +1,75 @@
+"""Scan clean-up: outliers, support plane and clutter are excluded by mask, the part is kept."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from asbuilt.errors import InputError
+from asbuilt.segment import clean_scan, crop_box_mask, fit_support_plane, main_cluster_mask
+
+
+def _part_on_table(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A box 60x40x30 standing on a 300x300 table (z = 0), with 5 % outliers and a clutter blob.
+
+    Returns the points and labels: 0 part, 1 table, 2 outlier, 3 clutter.
+    """
+    box = trimesh.creation.box((60.0, 40.0, 30.0))
+    box.apply_translation((0.0, 0.0, 15.0))
+    part, face = trimesh.sample.sample_surface_even(box, 6000, seed=1)
+    part = part[box.face_normals[face][:, 2] > -0.5]  # the bottom face rests on the table: not seen
+    table = np.column_stack([rng.uniform(-150, 150, (12000, 2)), rng.normal(0.0, 0.02, 12000)])
+    table = table[~((np.abs(table[:, 0]) < 30) & (np.abs(table[:, 1]) < 20))]
+    outliers = rng.uniform([-150, -150, 0], [150, 150, 100], (int(0.05 * len(part)), 3))
+    clutter = rng.normal([110.0, 110.0, 10.0], 3.0, (300, 3))
+    points = np.vstack([part, table, outliers, clutter])
+    labels = np.repeat([0, 1, 2, 3], [len(part), len(table), len(outliers), len(clutter)])
+    return points, labels
+
+
+def test_clean_scan_keeps_part_excludes_rest(rng: np.random.Generator) -> None:
+    points, labels = _part_on_table(rng)
+    points[5] = np.nan
+    result = clean_scan(points, rng=rng)
+    part = labels == 0
+    part_kept = result.keep[part].mean()
+    other_excluded = 1.0 - result.keep[~part].mean()
+    assert part_kept >= 0.98  # the issue's bound for part points kept
+    assert other_excluded >= 0.95  # ... and for clutter excluded
+    assert not result.keep[5] and result.reasons["nan"] == 1
+    assert result.support_plane is not None
+    np.testing.assert_allclose(np.abs(result.support_plane.normal), [0, 0, 1], atol=1e-3)
+    assert len(result.keep) == len(points)
+
+
+def test_flat_face_of_part_alone_is_not_a_support_plane(rng: np.random.Generator) -> None:
+    box = trimesh.creation.box((100.0, 80.0, 10.0))
+    points, _ = trimesh.sample.sample_surface_even(box, 8000, seed=2)
+    assert fit_support_plane(points, threshold_mm=0.5, rng=rng) is None
+
+
+def test_main_cluster_largest_and_central(rng: np.random.Generator) -> None:
+    # dense uniform blobs (spacing ~1 mm), 100 mm apart
+    big = rng.uniform(-5.0, 5.0, (1000, 3))
+    small = rng.uniform(-3.0, 3.0, (200, 3)) + [100.0, 0.0, 0.0]
+    near_centre = rng.uniform(-3.0, 3.0, (200, 3)) + [5.0, 60.0, 0.0]
+    points = np.vstack([big, small])
+    largest = main_cluster_mask(points, eps_mm=3.0)
+    np.testing.assert_array_equal(largest, np.arange(1200) < 1000)
+    two = np.vstack([small, near_centre, rng.uniform(-3.0, 3.0, (150, 3)) + [-100.0, 100.0, 0.0]])
+    central = main_cluster_mask(two, eps_mm=3.0, choose="central")
+    assert central[200:400].all() and not central[:200].any() and not central[400:].any()
+
+
+def test_crop_box(rng: np.random.Generator) -> None:
+    points = rng.uniform(-10, 10, (100, 3))
+    mask = crop_box_mask(points, [-5, -5, -5], [5, 5, 5])
+    np.testing.assert_array_equal(mask, np.all(np.abs(points) <= 5, axis=1))
+    with pytest.raises(InputError, match="must exceed min"):
+        crop_box_mask(points, [0, 0, 0], [0, 1, 1])
+
+
+def test_all_nan_scan_is_input_error() -> None:
+    with pytest.raises(InputError, match="no valid"):
+        clean_scan(np.full((10, 3), np.nan))
