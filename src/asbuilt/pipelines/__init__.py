@@ -1,0 +1,1 @@
+"""Pipelines chain stages for one job; the CLI commands are thin shells over them."""
