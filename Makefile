@@ -51,7 +51,7 @@ lint: $(DEV_STAMP)
 	$(VENV)/bin/mypy
 
 bench: system-libs $(STAMP)
-	$(PY) -m benchmarks.run
+	$(PY) -m benchmarks.run $(BENCH)
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache

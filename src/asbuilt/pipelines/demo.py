@@ -58,7 +58,9 @@ def _project(camera: CameraIntrinsics, cam_from_world: Rigid3, points_world: np.
     return camera.project(cam_from_world.apply(points_world))
 
 
-def _draw_truth(photo: np.ndarray, truth: dict[str, Any], camera: CameraIntrinsics, cam_from_world: Rigid3) -> np.ndarray:
+def _draw_truth(
+    photo: np.ndarray, truth: dict[str, Any], camera: CameraIntrinsics, cam_from_world: Rigid3
+) -> np.ndarray:
     """The photo with the true part outline (green), holes (orange) and marker corners (magenta)."""
     import cv2
 
