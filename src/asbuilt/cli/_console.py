@@ -51,16 +51,16 @@ def is_verbose() -> bool:
     return _state.verbosity > 0
 
 
-def info(message: str) -> None:
+def info(message: str, *, markup: bool = False) -> None:
     """A line of progress or result text for a person (suppressed by ``-q``)."""
     if _state.verbosity >= 0:
-        _stderr.print(message)
+        _stderr.print(message, markup=markup)
 
 
 def warn(message: str) -> None:
     """A warning: the result exists but deserves attention."""
     if _state.verbosity >= 0:
-        _stderr.print(f"[yellow]warning:[/yellow] {message}", markup=True)
+        _stderr.print(f"[yellow]warning:[/yellow] {_escape(message)}", markup=True)
 
 
 def error(exc: AsbuiltError) -> None:

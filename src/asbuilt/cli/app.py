@@ -16,6 +16,7 @@ from typer.exceptions import TyperException
 from asbuilt import __version__
 from asbuilt.cli import _console
 from asbuilt.cli.demo import demo_command
+from asbuilt.cli.inspect import inspect_command
 from asbuilt.cli.synth import synth_command
 from asbuilt.errors import EXIT_INTERNAL, EXIT_USAGE, AsbuiltError
 
@@ -47,6 +48,7 @@ def _global_options(
     _console.configure(verbose=verbose, quiet=quiet)
 
 
+app.command("inspect")(inspect_command)
 app.command("synth")(synth_command)
 app.command("demo")(demo_command)
 
@@ -62,7 +64,7 @@ def run(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
-            command.main(args=args, prog_name="asbuilt", standalone_mode=False)
+            returned = command.main(args=args, prog_name="asbuilt", standalone_mode=False)
     except typer.Exit as exc:
         return int(exc.exit_code)
     except typer.Abort:
@@ -82,7 +84,7 @@ def run(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:
         _console.internal_error(exc)
         return EXIT_INTERNAL
-    return 0
+    return returned if isinstance(returned, int) else 0
 
 
 def main() -> None:

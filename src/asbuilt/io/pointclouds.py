@@ -37,7 +37,7 @@ from asbuilt.geometry import PointCloud
 from asbuilt.io._files import PathLike, engine_errors, expect_kind, format_of, input_file, output_file, write_errors
 from asbuilt.io._ply import RESERVED, colors_to_uint8, field_name, read_ply, write_ply
 from asbuilt.io._text import format_text_points, read_text_points
-from asbuilt.io.atomic import atomic_path, atomic_write_text
+from asbuilt.io.atomic import atomic_path, atomic_write_bytes, atomic_write_text
 from asbuilt.units import check_extent_plausible, mm_per_unit
 
 __all__ = ["POINT_CLOUD_READ_FORMATS", "POINT_CLOUD_WRITE_FORMATS", "read_point_cloud", "write_point_cloud"]
@@ -47,7 +47,7 @@ logger = logging.getLogger(__name__)
 POINT_CLOUD_READ_FORMATS: tuple[str, ...] = ("ply", "pcd", "xyz", "csv", "txt", "e57")
 """Extensions :func:`read_point_cloud` accepts (without the dot)."""
 
-POINT_CLOUD_WRITE_FORMATS: tuple[str, ...] = ("ply", "pcd", "xyz", "csv", "txt", "e57")
+POINT_CLOUD_WRITE_FORMATS: tuple[str, ...] = ("ply", "pcd", "xyz", "csv", "txt", "e57", "glb")
 """Extensions :func:`write_point_cloud` writes."""
 
 _TEXT_FORMATS = ("xyz", "csv", "txt")
@@ -304,7 +304,9 @@ def write_point_cloud(path: PathLike, cloud: PointCloud, *, binary: bool = True,
     Parameters
     ----------
     path : str or os.PathLike
-        Target ``.ply``, ``.pcd``, ``.xyz``, ``.csv``, ``.txt`` or ``.e57`` file.
+        Target ``.ply``, ``.pcd``, ``.xyz``, ``.csv``, ``.txt``, ``.e57`` or ``.glb`` file (GLB: for
+        viewers; a glTF point primitive with float32 positions and vertex colours, written by trimesh;
+        NaN rows, normals and fields are not written).
     cloud : PointCloud
         The points (NaN rows are written as NaN, or as invalid points in E57).
     binary : bool
@@ -360,6 +362,8 @@ def write_point_cloud(path: PathLike, cloud: PointCloud, *, binary: bool = True,
             _write_pcd(p, points, cloud.normals, cloud.colors, fields, binary=binary)
         elif fmt == "e57":
             _write_e57(p, points, cloud, units)
+        elif fmt == "glb":
+            _write_glb(p, points, cloud)
         else:
             delimiter = "," if fmt == "csv" else " "
             extra = cloud.normals is not None or cloud.colors is not None or bool(fields)
@@ -372,6 +376,17 @@ def write_point_cloud(path: PathLike, cloud: PointCloud, *, binary: bool = True,
                 header=fmt != "xyz" or extra,
             )
             atomic_write_text(p, text)
+
+
+def _write_glb(path: Path, points: np.ndarray, cloud: PointCloud) -> None:
+    import trimesh
+
+    valid = cloud.valid_mask
+    colors = None
+    if cloud.colors is not None:
+        colors = np.column_stack([cloud.colors[valid], np.full(int(valid.sum()), 255, np.uint8)])
+    data = trimesh.PointCloud(points[valid], colors=colors).export(file_type="glb")
+    atomic_write_bytes(path, data)
 
 
 def _write_pcd(

@@ -1,0 +1,270 @@
+"""The inspection job: a scan against its nominal CAD -> aligned, signed deviations, verdict, outputs.
+
+Steps: read (declared units) -> clean-up (which points take part; none is dropped from the output)
+-> automatic alignment -> signed deviations on the exact B-rep (STEP/IGES) or the mesh -> coverage
+of the CAD -> statistics, tolerance verdict, per-face table -> the run folder (see
+:func:`write_inspection`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from asbuilt.errors import InputError
+from asbuilt.frames import Rigid3
+from asbuilt.geometry import Mesh, PointCloud
+
+__all__ = ["CAD_EXACT_FORMATS", "Inspection", "inspect_scan", "write_inspection"]
+
+log = logging.getLogger(__name__)
+
+CAD_EXACT_FORMATS = (".step", ".stp", ".iges", ".igs")
+_MESH_ONLY_FORMATS = (".stl", ".obj", ".off", ".3mf", ".glb", ".gltf")
+_STEPS = ("reading", "clean-up", "alignment", "deviations", "coverage", "statistics")
+
+
+@dataclass(frozen=True, slots=True)
+class Inspection:
+    """Everything an inspection produced, before it is written.
+
+    Attributes
+    ----------
+    report : InspectionModel
+        The ``inspection.json`` content.
+    points_cad_mm : (N, 3) float64
+        Every input point, in the input's order, moved into the CAD frame.
+    deviation_mm : (N,) float64
+        Signed deviation, NaN for excluded points.
+    cad_mesh : Mesh
+        The nominal surface as triangles (the tessellation for STEP).
+    """
+
+    report: Any
+    points_cad_mm: np.ndarray
+    deviation_mm: np.ndarray
+    cad_mesh: Mesh
+
+
+def _read_scan(path: Path, units: str) -> PointCloud:
+    from asbuilt.io import read_mesh, read_point_cloud
+
+    if path.suffix.lower() in _MESH_ONLY_FORMATS:
+        mesh = read_mesh(path, units=units)
+        return PointCloud(mesh.vertices_mm)
+    return read_point_cloud(path, units=units)
+
+
+def _read_cad(path: Path, units: str | None, chordal_tolerance_mm: float) -> tuple[Any, Mesh]:
+    from asbuilt.io import read_cad, read_mesh
+
+    if path.suffix.lower() in CAD_EXACT_FORMATS:
+        part = read_cad(path, units=units, chordal_tolerance_mm=chordal_tolerance_mm)
+        return part, part.mesh
+    mesh = read_mesh(path, units=units)
+    if len(mesh.faces) == 0:
+        raise InputError(f"{path.name}: the CAD mesh has no triangles", hint="give the nominal as STEP or a mesh")
+    return mesh, mesh
+
+
+def _check_relative_size(scan: PointCloud, cad: Mesh, scan_name: str, cad_name: str) -> None:
+    """A scan ~1000x (or 25.4x) larger or smaller than its CAD was read with the wrong units."""
+    low, high = scan.bounds_mm()
+    scan_size = float(np.linalg.norm(high - low))
+    low, high = cad.bounds_mm()
+    cad_size = float(np.linalg.norm(high - low))
+    ratio = scan_size / max(cad_size, 1e-12)
+    for factor, names in ((1000.0, "m and mm"), (25.4, "in and mm")):
+        for r, bigger in ((ratio, scan_name), (1.0 / max(ratio, 1e-12), cad_name)):
+            if 0.4 * factor < r < 2.5 * factor:
+                raise InputError(
+                    f"{bigger} is about {factor:g}x larger than the other input ({scan_size:.4g} mm vs "
+                    f"{cad_size:.4g} mm across): the files look to be in different units ({names})",
+                    hint="declare the units of each file: --units for the scan, --cad-units for the CAD",
+                )
+
+
+def inspect_scan(
+    scan_path: str | Path,
+    cad_path: str | Path,
+    *,
+    tolerance: Any = None,
+    units: str = "mm",
+    cad_units: str | None = None,
+    initial: Rigid3 | None = None,
+    no_align: bool = False,
+    remove_plane: bool = True,
+    crop: tuple[Any, Any] | None = None,
+    chordal_tolerance_mm: float = 0.01,
+    exact: bool = True,
+    rng: np.random.Generator | int | None = 0,
+    progress: Callable[[int, int], None] | None = None,
+) -> Inspection:
+    """Inspect a scan against its nominal CAD.
+
+    Parameters
+    ----------
+    scan_path : path
+        Point cloud (PLY, PCD, XYZ/CSV, E57) or mesh (STL, OBJ, ...; its vertices are the points).
+    cad_path : path
+        STEP/IGES (exact B-rep distances) or a mesh (STL, OBJ, PLY, ...).
+    tolerance : asbuilt.compare.Tolerance, optional
+        Band for the verdict; no verdict without it.
+    units, cad_units : str
+        Units of the scan and of the CAD (``cad_units=None``: the file's own for STEP/IGES/3MF, else mm).
+    initial : Rigid3, optional
+        Approximate ``cad_from_scan`` to start the alignment from.
+    no_align : bool
+        The scan is already in the CAD frame.
+    remove_plane : bool
+        Look for and exclude the support plane the part stands on.
+    crop : (min (3,), max (3,)), optional
+        Crop box in the scan's frame (mm).
+    chordal_tolerance_mm : float
+        Tessellation tolerance for STEP/IGES (the exact B-rep corrects distances anyway).
+    exact : bool
+        Refine distances on the exact B-rep (STEP/IGES).
+    rng : Generator, int or None
+        Randomness of the alignment and sampling (default seeded: the same inputs give the same result).
+    progress : callable(done, total), optional
+    """
+    from asbuilt.compare import (
+        NominalSurface,
+        deviation_statistics,
+        face_statistics,
+        scan_coverage,
+        signed_distances,
+    )
+    from asbuilt.register import align_scan_to_cad
+    from asbuilt.report.models import InspectionModel
+    from asbuilt.report.provenance import provenance
+    from asbuilt.segment import clean_scan
+
+    start = time.perf_counter()
+    timings: dict[str, float] = {}
+    gen = np.random.default_rng(rng)
+    scan_path, cad_path = Path(scan_path), Path(cad_path)
+
+    def step(name: str, t0: float) -> float:
+        now = time.perf_counter()
+        timings[name] = now - t0
+        if progress is not None:
+            progress(_STEPS.index(name) + 1, len(_STEPS))
+        return now
+
+    t = time.perf_counter()
+    scan = _read_scan(scan_path, units)
+    nominal, cad_mesh = _read_cad(cad_path, cad_units, chordal_tolerance_mm)
+    if not scan.valid_mask.any():
+        raise InputError(f"{scan_path.name}: the scan has no valid point (all NaN)", hint="check the scanner export")
+    _check_relative_size(scan, cad_mesh, scan_path.name, cad_path.name)
+    t = step("reading", t)
+
+    warnings: list[str] = []
+    cleanup = clean_scan(scan.points_mm, remove_plane=remove_plane, crop=crop, rng=gen)
+    keep = cleanup.keep
+    t = step("clean-up", t)
+
+    alignment = align_scan_to_cad(
+        scan.points_mm[keep], cad_mesh, initial=initial, no_align=no_align, rng=gen,
+        tolerance_mm=None if tolerance is None else max(abs(tolerance.upper_mm), abs(tolerance.lower_mm)),
+    )
+    warnings += list(alignment.warnings)
+    cad_from_scan = alignment.cad_from_scan
+    points_cad = cad_from_scan.apply(scan.points_mm)
+    t = step("alignment", t)
+
+    surface = NominalSurface(nominal, exact=exact)
+    query = np.where(keep[:, None], points_cad, np.nan)
+    deviation = signed_distances(query, surface)
+    distance = np.array(deviation.distance_mm)
+    t = step("deviations", t)
+
+    coverage = scan_coverage(query, surface, deviation, rng=gen)
+    if coverage.covered_pct < 50.0:
+        warnings.append(
+            f"the scan covers only {coverage.covered_pct:.1f} % of the CAD surface: statistics describe the "
+            "covered part only"
+        )
+    t = step("coverage", t)
+
+    stats = deviation_statistics(distance, tolerance=tolerance, cad_to_scan_mm=coverage.cad_to_scan_hausdorff_mm)
+    verdict = None
+    if tolerance is not None:
+        verdict = "pass" if bool(np.all(tolerance.contains(distance[np.isfinite(distance)]))) else "fail"
+    faces = face_statistics(deviation, surface, tolerance=tolerance, coverage=coverage) if surface.is_cad else []
+    step("statistics", t)
+
+    options = {
+        "units": units, "cad_units": cad_units, "no_align": no_align, "remove_plane": remove_plane,
+        "crop": None if crop is None else [np.asarray(c, dtype=float).tolist() for c in crop],
+        "initial": None if initial is None else initial.to_list(), "exact": exact,
+        "chordal_tolerance_mm": chordal_tolerance_mm,
+        "tolerance": None if tolerance is None else {"upper_mm": tolerance.upper_mm, "lower_mm": tolerance.lower_mm},
+    }
+    report = InspectionModel(
+        alignment=alignment.to_dict(),
+        deviation=stats,
+        tolerance=options["tolerance"],
+        verdict=verdict,
+        faces=[_finite(f) for f in faces],
+        coverage={"covered_pct": coverage.covered_pct, "radius_mm": coverage.radius_mm,
+                  "cad_to_scan_hausdorff_mm": coverage.cad_to_scan_hausdorff_mm},
+        cleanup={"kept": int(keep.sum()), "input_points": len(scan), "excluded_by": cleanup.reasons,
+                 "support_plane": None if cleanup.support_plane is None else {
+                     "normal": cleanup.support_plane.normal.tolist(), "offset_mm": cleanup.support_plane.offset_mm}},
+        method={"distance": surface.method, "nominal": "exact B-rep" if surface.is_cad else "mesh",
+                "cad_triangles": len(cad_mesh.faces)},
+        warnings=warnings,
+        provenance=provenance(inputs={"scan": scan_path, "cad": cad_path}, options=options,
+                              seconds=time.perf_counter() - start, timings=timings),
+    )
+    return Inspection(report, points_cad, distance, cad_mesh)
+
+
+def _finite(row: dict[str, Any]) -> dict[str, Any]:
+    """JSON has no NaN: NaN statistics of empty faces become null."""
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
+
+
+def write_inspection(outdir: Path, inspection: Inspection) -> list[str]:
+    """Write the run folder: inspection.json, deviations.ply, colormap.glb, histogram.png, snapshots.png,
+    faces.csv (STEP only) and report.html. Returns the file names written."""
+    import csv
+    import io as _io
+
+    from asbuilt.io import atomic_write_bytes, atomic_write_text, write_point_cloud
+    from asbuilt.report.figures import ColorScale, colors_for, histogram_png, snapshots_png
+    from asbuilt.report.inspection_page import inspection_page
+
+    report = inspection.report
+    tol = report.tolerance
+    scale = ColorScale.for_deviations(
+        inspection.deviation_mm, lower_tol_mm=None if tol is None else tol.lower_mm,
+        upper_tol_mm=None if tol is None else tol.upper_mm,
+    )
+    colors = colors_for(inspection.deviation_mm, scale)
+    cloud = PointCloud(inspection.points_cad_mm, colors=colors, fields={"deviation": inspection.deviation_mm})
+    atomic_write_text(outdir / "inspection.json", report.to_json())
+    write_point_cloud(outdir / "deviations.ply", cloud)
+    write_point_cloud(outdir / "colormap.glb", cloud.select(cloud.valid_mask))
+    atomic_write_bytes(outdir / "histogram.png", histogram_png(inspection.deviation_mm, scale))
+    atomic_write_bytes(outdir / "snapshots.png", snapshots_png(inspection.points_cad_mm, inspection.deviation_mm, scale))
+    files = ["inspection.json", "deviations.ply", "colormap.glb", "histogram.png", "snapshots.png"]
+    if report.faces:
+        buffer = _io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=list(report.faces[0].keys()))
+        writer.writeheader()
+        writer.writerows(report.faces)
+        atomic_write_text(outdir / "faces.csv", buffer.getvalue())
+        files.append("faces.csv")
+    atomic_write_text(outdir / "report.html", inspection_page(inspection, scale, colors))
+    files.append("report.html")
+    return files

@@ -1,0 +1,160 @@
+"""Figures of an inspection: the deviation colour map, its histogram, and colour-map snapshots.
+
+Colours: a diverging map centred on zero, blue for missing material (negative), red for excess
+(positive), white-ish near nominal; points beyond the colour range take the end colours, points
+with no deviation (excluded) are grey.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["ColorScale", "colors_for", "histogram_png", "snapshots_png"]
+
+_EXCLUDED_RGB = np.array([150, 150, 150], np.uint8)
+
+
+@dataclass(frozen=True, slots=True)
+class ColorScale:
+    """The deviation range a colour map spans (mm) and the tolerance band drawn on it."""
+
+    low_mm: float
+    high_mm: float
+    lower_tol_mm: float | None = None
+    upper_tol_mm: float | None = None
+
+    @classmethod
+    def for_deviations(
+        cls, distance_mm: npt.ArrayLike, *, lower_tol_mm: float | None = None, upper_tol_mm: float | None = None
+    ) -> ColorScale:
+        """Symmetric range: 1.5x the tolerance band when there is one, else the 99th percentile of |d|."""
+        d = np.asarray(distance_mm, dtype=np.float64)
+        d = d[np.isfinite(d)]
+        if lower_tol_mm is not None and upper_tol_mm is not None:
+            span = 1.5 * max(abs(lower_tol_mm), abs(upper_tol_mm))
+        else:
+            span = float(np.percentile(np.abs(d), 99)) if d.size else 1.0
+        span = max(span, 1e-6)
+        return cls(-span, span, lower_tol_mm, upper_tol_mm)
+
+
+def _cmap():  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    return matplotlib.colormaps["RdBu_r"]
+
+
+def colors_for(distance_mm: npt.ArrayLike, scale: ColorScale) -> np.ndarray:
+    """(N,) deviations in mm -> (N, 3) uint8 RGB; NaN -> grey."""
+    d = np.asarray(distance_mm, dtype=np.float64)
+    t = np.clip((d - scale.low_mm) / (scale.high_mm - scale.low_mm), 0.0, 1.0)
+    rgb = (_cmap()(np.nan_to_num(t, nan=0.5))[:, :3] * 255.0).round().astype(np.uint8)
+    rgb[~np.isfinite(d)] = _EXCLUDED_RGB
+    return rgb
+
+
+def histogram_png(distance_mm: npt.ArrayLike, scale: ColorScale, *, width_px: int = 900) -> bytes:
+    """PNG bytes of the deviation histogram, bars coloured like the map, tolerance limits drawn."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = np.asarray(distance_mm, dtype=np.float64)
+    d = d[np.isfinite(d)]
+    fig, ax = plt.subplots(figsize=(width_px / 100, 3.6), dpi=100)
+    low = min(scale.low_mm, float(d.min()) if d.size else scale.low_mm)
+    high = max(scale.high_mm, float(d.max()) if d.size else scale.high_mm)
+    counts, edges = np.histogram(d, bins=80, range=(low, high))
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    colors = colors_for(centres, scale) / 255.0
+    ax.bar(centres, counts, width=np.diff(edges), color=colors, edgecolor="none")
+    for tol, label in ((scale.lower_tol_mm, "lower"), (scale.upper_tol_mm, "upper")):
+        if tol is not None:
+            ax.axvline(tol, color="#333", linestyle="--", linewidth=1)
+            ax.annotate(f"{label} {tol:+.3g} mm", (tol, ax.get_ylim()[1]), xytext=(3, -12),
+                        textcoords="offset points", fontsize=8, color="#333")
+    ax.set_xlabel("signed deviation (mm): negative = missing material, positive = excess")
+    ax.set_ylabel("points")
+    ax.spines[["top", "right"]].set_visible(False)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+_VIEWS = {
+    # name: (viewing direction the camera looks along, image-up direction), CAD frame
+    "top": ((0.0, 0.0, -1.0), (0.0, 1.0, 0.0)),
+    "front": ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+    "side": ((-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    "iso": ((-1.0, 1.0, -1.0), (0.0, 0.0, 1.0)),
+}
+
+
+def _splat(points: np.ndarray, rgb: np.ndarray, view: str, size_px: int) -> np.ndarray:
+    """Orthographic point splatting with a z-buffer: (H, W, 3) uint8 image, white background."""
+    forward, up = (np.asarray(v, dtype=np.float64) for v in _VIEWS[view])
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    u, v, depth = points @ right, points @ up, points @ forward
+    span = max(np.ptp(u), np.ptp(v), 1e-9)
+    scale = 0.92 * (size_px - 1) / span
+    cx, cy = 0.5 * (u.max() + u.min()), 0.5 * (v.max() + v.min())
+    col = np.round((u - cx) * scale + size_px / 2).astype(np.int64)
+    row = np.round(-(v - cy) * scale + size_px / 2).astype(np.int64)
+    image = np.full((size_px, size_px, 3), 255, np.uint8)
+    zbuf = np.full((size_px, size_px), np.inf)
+    radius = max(1, round(1.2 * size_px / np.sqrt(max(len(points), 1)) / 2))
+    order = np.argsort(-depth)  # far first, near last: the nearest colour wins
+    for dr in range(-radius, radius + 1):
+        for dc in range(-radius, radius + 1):
+            r, c = row[order] + dr, col[order] + dc
+            ok = (r >= 0) & (r < size_px) & (c >= 0) & (c < size_px)
+            r, c, z, colour = r[ok], c[ok], depth[order][ok], rgb[order][ok]
+            nearer = z <= zbuf[r, c]
+            zbuf[r[nearer], c[nearer]] = z[nearer]
+            image[r[nearer], c[nearer]] = colour[nearer]
+    return image
+
+
+def snapshots_png(points_mm: npt.ArrayLike, distance_mm: npt.ArrayLike, scale: ColorScale, *,
+                  views: tuple[str, ...] = ("top", "front", "side", "iso"), size_px: int = 520,
+                  max_points: int = 300_000, rng: int = 0) -> bytes:
+    """PNG bytes: the colour-mapped points seen from several directions, with a colour bar in mm."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import Normalize
+
+    points = np.asarray(points_mm, dtype=np.float64)
+    d = np.asarray(distance_mm, dtype=np.float64)
+    finite = np.isfinite(points).all(axis=1)
+    points, d = points[finite], d[finite]
+    if len(points) > max_points:
+        pick = np.random.default_rng(rng).choice(len(points), max_points, replace=False)
+        points, d = points[pick], d[pick]
+    rgb = colors_for(d, scale)
+    fig, axes = plt.subplots(1, len(views), figsize=(3.2 * len(views) + 1.0, 3.6), dpi=120)
+    for ax, view in zip(np.atleast_1d(axes), views, strict=True):
+        ax.imshow(_splat(points, rgb, view, size_px))
+        ax.set_title(view, fontsize=10)
+        ax.axis("off")
+    mappable = plt.cm.ScalarMappable(norm=Normalize(scale.low_mm, scale.high_mm), cmap=_cmap())
+    bar = fig.colorbar(mappable, ax=list(np.atleast_1d(axes)), fraction=0.025, pad=0.02)
+    bar.set_label("deviation (mm)")
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", bbox_inches="tight")
+    plt.close(fig)
+    return buffer.getvalue()
