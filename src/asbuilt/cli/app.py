@@ -18,7 +18,7 @@ from asbuilt.cli import _console
 from asbuilt.cli.demo import demo_command
 from asbuilt.cli.inspect import inspect_command
 from asbuilt.cli.synth import synth_command
-from asbuilt.errors import EXIT_INTERNAL, EXIT_USAGE, AsbuiltError
+from asbuilt.errors import EXIT_INTERNAL, EXIT_USAGE, AsbuiltError, AsbuiltWarning
 
 app = typer.Typer(
     name="asbuilt",
@@ -53,6 +53,14 @@ app.command("synth")(synth_command)
 app.command("demo")(demo_command)
 
 
+def _show_warning(message: Warning | str, category: type[Warning], *args: object, **kwargs: object) -> None:
+    """asbuilt's warnings go to the console; third-party ones only with ``-v``."""
+    if issubclass(category, AsbuiltWarning):
+        _console.warn(str(message))
+    elif _console.is_verbose():
+        _console.warn(f"{category.__name__}: {message}")
+
+
 def run(argv: Sequence[str] | None = None) -> int:
     """Run the CLI with ``argv`` (default ``sys.argv[1:]``) and return the exit code.
 
@@ -64,6 +72,7 @@ def run(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
+            warnings.showwarning = _show_warning
             returned = command.main(args=args, prog_name="asbuilt", standalone_mode=False)
     except typer.Exit as exc:
         return int(exc.exit_code)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import warnings as warnings_module
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from asbuilt.errors import InputError
+from asbuilt.errors import AsbuiltWarning, InputError
 from asbuilt.frames import Rigid3
 from asbuilt.geometry import Mesh, PointCloud
 
@@ -74,21 +75,28 @@ def _read_cad(path: Path, units: str | None, chordal_tolerance_mm: float) -> tup
     return mesh, mesh
 
 
-def _check_relative_size(scan: PointCloud, cad: Mesh, scan_name: str, cad_name: str) -> None:
-    """A scan ~1000x (or 25.4x) larger or smaller than its CAD was read with the wrong units."""
+def _check_relative_size(scan: PointCloud, cad: Mesh, scan_name: str, cad_name: str) -> str | None:
+    """Stop when the scan and its CAD differ ~1000x in size (units m vs mm); warn at ~25x (inches).
+
+    A scan may hold more than the part (a table around it) or less (a partial view), so only a
+    factor of 100 or more is treated as certain.
+    """
     low, high = scan.bounds_mm()
     scan_size = float(np.linalg.norm(high - low))
     low, high = cad.bounds_mm()
     cad_size = float(np.linalg.norm(high - low))
     ratio = scan_size / max(cad_size, 1e-12)
-    for factor, names in ((1000.0, "m and mm"), (25.4, "in and mm")):
-        for r, bigger in ((ratio, scan_name), (1.0 / max(ratio, 1e-12), cad_name)):
-            if 0.4 * factor < r < 2.5 * factor:
-                raise InputError(
-                    f"{bigger} is about {factor:g}x larger than the other input ({scan_size:.4g} mm vs "
-                    f"{cad_size:.4g} mm across): the files look to be in different units ({names})",
-                    hint="declare the units of each file: --units for the scan, --cad-units for the CAD",
-                )
+    sizes = f"{scan_name} spans {scan_size:.4g} mm, {cad_name} {cad_size:.4g} mm"
+    if ratio > 100.0 or ratio < 0.01:
+        raise InputError(
+            f"the scan and the CAD differ {max(ratio, 1 / ratio):.0f}x in size ({sizes}): "
+            "they look to be in different units (m and mm?)",
+            hint="declare the units of each file: --units for the scan, --cad-units for the CAD",
+        )
+    if 15.0 < 1.0 / ratio < 40.0:
+        return (f"the scan is about {1 / ratio:.0f}x smaller than the CAD ({sizes}); if the scan is in inches, "
+                "pass --units in")
+    return None
 
 
 def inspect_scan(
@@ -160,14 +168,18 @@ def inspect_scan(
         return now
 
     t = time.perf_counter()
-    scan = _read_scan(scan_path, units)
-    nominal, cad_mesh = _read_cad(cad_path, cad_units, chordal_tolerance_mm)
+    with warnings_module.catch_warnings(record=True) as caught:
+        warnings_module.simplefilter("always", AsbuiltWarning)
+        scan = _read_scan(scan_path, units)
+        nominal, cad_mesh = _read_cad(cad_path, cad_units, chordal_tolerance_mm)
     if not scan.valid_mask.any():
         raise InputError(f"{scan_path.name}: the scan has no valid point (all NaN)", hint="check the scanner export")
-    _check_relative_size(scan, cad_mesh, scan_path.name, cad_path.name)
+    warnings = [str(w.message) for w in caught if issubclass(w.category, AsbuiltWarning)]
+    size_warning = _check_relative_size(scan, cad_mesh, scan_path.name, cad_path.name)
+    if size_warning:
+        warnings.append(size_warning)
     t = step("reading", t)
 
-    warnings: list[str] = []
     cleanup = clean_scan(scan.points_mm, remove_plane=remove_plane, crop=crop, rng=gen)
     keep = cleanup.keep
     t = step("clean-up", t)

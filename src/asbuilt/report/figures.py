@@ -68,9 +68,14 @@ def histogram_png(distance_mm: npt.ArrayLike, scale: ColorScale, *, width_px: in
     d = np.asarray(distance_mm, dtype=np.float64)
     d = d[np.isfinite(d)]
     fig, ax = plt.subplots(figsize=(width_px / 100, 3.6), dpi=100)
-    low = min(scale.low_mm, float(d.min()) if d.size else scale.low_mm)
-    high = max(scale.high_mm, float(d.max()) if d.size else scale.high_mm)
+    # the range covers the colour scale and 99.8 % of the points; the rest is counted in the title
+    tails = np.percentile(d, [0.1, 99.9]) if d.size else np.array([scale.low_mm, scale.high_mm])
+    low, high = min(scale.low_mm, float(tails[0])), max(scale.high_mm, float(tails[1]))
     counts, edges = np.histogram(d, bins=80, range=(low, high))
+    beyond = int(d.size - counts.sum())
+    if beyond:
+        ax.set_title(f"{beyond} point(s) beyond the plotted range ({d.min():+.3f} … {d.max():+.3f} mm)",
+                     fontsize=9, color="#555")
     centres = 0.5 * (edges[:-1] + edges[1:])
     colors = colors_for(centres, scale) / 255.0
     ax.bar(centres, counts, width=np.diff(edges), color=colors, edgecolor="none")
@@ -129,7 +134,7 @@ def _splat(points: np.ndarray, rgb: np.ndarray, view: str, size_px: int) -> np.n
 def snapshots_png(points_mm: npt.ArrayLike, distance_mm: npt.ArrayLike, scale: ColorScale, *,
                   views: tuple[str, ...] = ("top", "front", "side", "iso"), size_px: int = 520,
                   max_points: int = 300_000, rng: int = 0) -> bytes:
-    """PNG bytes: the colour-mapped points seen from several directions, with a colour bar in mm."""
+    """PNG bytes: the colour-mapped measured points seen from several directions, with a colour bar in mm."""
     import io
 
     import matplotlib
@@ -140,7 +145,7 @@ def snapshots_png(points_mm: npt.ArrayLike, distance_mm: npt.ArrayLike, scale: C
 
     points = np.asarray(points_mm, dtype=np.float64)
     d = np.asarray(distance_mm, dtype=np.float64)
-    finite = np.isfinite(points).all(axis=1)
+    finite = np.isfinite(points).all(axis=1) & np.isfinite(d)  # excluded points (table, clutter) not drawn
     points, d = points[finite], d[finite]
     if len(points) > max_points:
         pick = np.random.default_rng(rng).choice(len(points), max_points, replace=False)

@@ -84,6 +84,7 @@ def inspection_page(inspection: Inspection, scale: ColorScale, colors: np.ndarra
         version=__version__,
         generated=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         r=report,
+        matrix_text="\n".join(" ".join(f"{v:12.6f}" for v in row) for row in report.alignment.scan_to_cad),
         tolerance_json=None if report.tolerance is None else report.tolerance.model_dump(),
         d=report.deviation,
         a=report.alignment,
