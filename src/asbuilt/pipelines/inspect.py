@@ -186,7 +186,6 @@ def inspect_scan(
 
     alignment = align_scan_to_cad(
         scan.points_mm[keep], cad_mesh, initial=initial, no_align=no_align, rng=gen,
-        tolerance_mm=None if tolerance is None else max(abs(tolerance.upper_mm), abs(tolerance.lower_mm)),
     )
     warnings += list(alignment.warnings)
     cad_from_scan = alignment.cad_from_scan

@@ -47,7 +47,7 @@ def _viewer_data(inspection: Inspection, colors: np.ndarray) -> dict[str, Any]:
         "points": _b64((points - centre).astype(np.float32)),
         "colors": _b64(colors[index].astype(np.uint8)),
         "deviation": _b64(inspection.deviation_mm[index].astype(np.float32)),
-        "count": int(len(index)),
+        "count": len(index),
         "mesh": None,
     }
     mesh = inspection.cad_mesh

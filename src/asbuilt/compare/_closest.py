@@ -1,0 +1,287 @@
+"""Signed closest points on a triangle mesh: Open3D finds the triangle, float64 numpy does the rest.
+
+Why hand-written code: Open3D's ``RaycastingScene`` is the fastest closest-point engine we have
+(BVH, multi-threaded), but it works in float32 only and its ``compute_signed_distance`` decides the
+sign by ray parity, which is wrong for a mesh that is not watertight. trimesh is float64 but ~40x
+slower and its sign is the opposite of ours. So Open3D only answers *which triangle* is closest (in a
+frame centred on the mesh, where float32 resolves ~3e-6 mm at 50 mm from the centre); the closest
+point on that triangle is recomputed here in float64 (Ericson, *Real-Time Collision Detection*,
+§5.1.5, vectorised), which also says whether it lies inside the triangle, on an edge or on a
+vertex. The sign comes from the angle-weighted pseudo-normal of that feature (Bærentzen & Aanæs,
+"Signed distance computation using the angle weighted pseudonormal", IEEE TVCG 2005): the dot
+product of ``query - closest`` with the pseudo-normal of the closest feature has the sign of the
+true inside/outside state on a closed, consistently oriented mesh, and it stays right near the
+edges and corners of an open mesh where the normal of the closest face alone is not enough.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from asbuilt.errors import InputError
+from asbuilt.geometry.mesh import Mesh
+
+__all__ = ["FEATURE_NAMES", "MeshHits", "MeshQuery", "closest_on_triangles"]
+
+# feature codes of the closest point on a triangle (a, b, c)
+INTERIOR = 0
+EDGE_AB, EDGE_BC, EDGE_CA = 1, 2, 3
+VERTEX_A, VERTEX_B, VERTEX_C = 4, 5, 6
+FEATURE_NAMES = ("face", "edge", "edge", "edge", "vertex", "vertex", "vertex")
+
+
+def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", u, v)
+
+
+def closest_on_triangles(
+    p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closest point of each query on its own triangle, in float64, and the feature it lies on.
+
+    Parameters
+    ----------
+    p, a, b, c : (M, 3) float64
+        Queries and the corners of the triangle paired with each (mm).
+
+    Returns
+    -------
+    foot : (M, 3) float64
+        Closest point on the triangle (mm).
+    feature : (M,) int8
+        0 inside the triangle, 1/2/3 on edge ab/bc/ca, 4/5/6 on vertex a/b/c (Voronoi regions of the
+        triangle, tested in Ericson's order so that every query gets exactly one).
+    """
+    ab = b - a
+    ac = c - a
+    ap = p - a
+    d1 = _dot(ab, ap)
+    d2 = _dot(ac, ap)
+    bp = p - b
+    d3 = _dot(ab, bp)
+    d4 = _dot(ac, bp)
+    cp = p - c
+    d5 = _dot(ab, cp)
+    d6 = _dot(ac, cp)
+    vc = d1 * d4 - d3 * d2
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
+
+    in_a = (d1 <= 0.0) & (d2 <= 0.0)
+    in_b = (d3 >= 0.0) & (d4 <= d3)
+    in_ab = (vc <= 0.0) & (d1 >= 0.0) & (d3 <= 0.0)
+    in_c = (d6 >= 0.0) & (d5 <= d6)
+    in_ac = (vb <= 0.0) & (d2 >= 0.0) & (d6 <= 0.0)
+    in_bc = (va <= 0.0) & ((d4 - d3) >= 0.0) & ((d5 - d6) >= 0.0)
+    feature = np.select(
+        [in_a, in_b, in_ab, in_c, in_ac, in_bc],
+        [VERTEX_A, VERTEX_B, EDGE_AB, VERTEX_C, EDGE_CA, EDGE_BC],
+        default=INTERIOR,
+    ).astype(np.int8)
+
+    # barycentric weights (v on b, w on c) of the foot for every region
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v = np.where(denom != 0.0, vb / denom, 0.0)
+        w = np.where(denom != 0.0, vc / denom, 0.0)
+        t_ab = np.where(d1 - d3 != 0.0, d1 / (d1 - d3), 0.0)
+        t_ac = np.where(d2 - d6 != 0.0, d2 / (d2 - d6), 0.0)
+        s_bc = (d4 - d3) + (d5 - d6)
+        t_bc = np.where(s_bc != 0.0, (d4 - d3) / s_bc, 0.0)
+    zero = np.zeros_like(v)
+    v = np.select([feature == VERTEX_A, feature == VERTEX_B, feature == VERTEX_C, feature == EDGE_AB,
+                   feature == EDGE_CA, feature == EDGE_BC], [zero, zero + 1.0, zero, t_ab, zero, 1.0 - t_bc], v)
+    w = np.select([feature == VERTEX_A, feature == VERTEX_B, feature == VERTEX_C, feature == EDGE_AB,
+                   feature == EDGE_CA, feature == EDGE_BC], [zero, zero, zero + 1.0, zero, t_ac, t_bc], w)
+    foot = a + v[:, None] * ab + w[:, None] * ac
+    return foot, feature
+
+
+def _unit_rows(v: np.ndarray) -> np.ndarray:
+    length = np.linalg.norm(v, axis=1, keepdims=True)
+    return np.divide(v, length, out=np.zeros_like(v), where=length > 0.0)
+
+
+def _sum_rows(index: np.ndarray, values: np.ndarray, count: int) -> np.ndarray:
+    """Sum (K, 3) ``values`` into ``count`` bins by ``index`` (bincount per column: fast and ordered)."""
+    return np.column_stack([np.bincount(index, weights=values[:, k], minlength=count) for k in range(3)])
+
+
+@dataclass(frozen=True, slots=True)
+class MeshHits:
+    """Closest-point answers for a batch of finite queries (row-aligned).
+
+    Attributes
+    ----------
+    triangle_id : (M,) int64
+        Closest triangle (index into the original mesh's faces).
+    feature : (M,) int8
+        Where on it: see :func:`closest_on_triangles`.
+    foot_mm : (M, 3) float64
+        Closest point (mm, original frame).
+    distance_mm : (M,) float64
+        Signed distance, positive outside the material (pseudo-normal sign).
+    """
+
+    triangle_id: np.ndarray
+    feature: np.ndarray
+    foot_mm: np.ndarray
+    distance_mm: np.ndarray
+
+
+class MeshQuery:
+    """A mesh prepared for signed closest-point queries (welding, pseudo-normals, Open3D scene).
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Nominal surface, triangles counter-clockwise seen from outside. Triangle soups (STL) are
+        welded by exact vertex position first, so that edges and vertices are shared. Zero-area
+        triangles are left out of the search (they never are the unique closest triangle).
+
+    Raises
+    ------
+    InputError
+        No triangles, or all of zero area.
+    """
+
+    def __init__(self, mesh: Mesh) -> None:
+        if mesh.faces.shape[0] == 0:
+            raise InputError("the nominal mesh has no triangles", hint="check that the CAD file was read correctly")
+        self.mesh = mesh
+        lo, hi = mesh.bounds_mm()
+        self.origin_mm = (lo + hi) / 2.0
+        self.size_mm = float(np.linalg.norm(hi - lo))
+        # weld by exact position (+0.0 turns -0.0 into 0.0 so that both weld)
+        unique, inverse = np.unique(mesh.vertices_mm + 0.0, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        self.vertices_c = unique - self.origin_mm  # centred float64 corners
+        tri = inverse[mesh.faces]  # (F, 3) welded vertex indices
+        self.tri = tri
+        corners = self.vertices_c[tri]
+        cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+        double_area = np.linalg.norm(cross, axis=1)
+        self.area_mm2 = 0.5 * double_area
+        valid = double_area > (1e-12 * max(self.size_mm, 1e-300)) ** 2
+        if not valid.any():
+            raise InputError("the nominal mesh has zero area", hint="the CAD must be a surface, not points or lines")
+        self.face_normals = _unit_rows(cross)
+        n_faces = tri.shape[0]
+        n_vertices = unique.shape[0]
+
+        # edges: ab, bc, ca of every triangle, keyed by their sorted welded vertex pair
+        pairs = np.stack([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]], axis=1).reshape(-1, 2)
+        key = np.sort(pairs, axis=1)
+        _, edge_index, edge_count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        edge_index = edge_index.reshape(-1)
+        self.tri_edges = edge_index.reshape(n_faces, 3)  # edge id of ab, bc, ca
+        self.edge_face_count = edge_count
+        face_of_slot = np.repeat(np.arange(n_faces), 3)
+        # edge pseudo-normal: sum of the adjacent face normals (boundary edge: its only face)
+        self.edge_normals = _sum_rows(edge_index, self.face_normals[face_of_slot], edge_count.shape[0])
+
+        # vertex pseudo-normal: face normals weighted by the triangle's angle at the vertex
+        angles = np.empty((n_faces, 3))
+        for k in range(3):
+            u = corners[:, (k + 1) % 3] - corners[:, k]
+            v = corners[:, (k + 2) % 3] - corners[:, k]
+            angles[:, k] = np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), _dot(u, v))
+        weighted = (angles[:, :, None] * self.face_normals[:, None, :]).reshape(-1, 3)
+        self.vertex_normals = _sum_rows(tri.reshape(-1), weighted, n_vertices)
+
+        # the (up to) two triangles on each edge, for the walk in `closest`
+        slot_order = np.argsort(edge_index, kind="stable")
+        first = np.searchsorted(edge_index[slot_order], np.arange(edge_count.shape[0]))
+        self.edge_tris = np.full((edge_count.shape[0], 2), -1, dtype=np.int64)
+        self.edge_tris[:, 0] = face_of_slot[slot_order[first]]
+        two = edge_count >= 2
+        self.edge_tris[two, 1] = face_of_slot[slot_order[first[two] + 1]]
+        self._valid = valid
+        self._scene_ids = np.flatnonzero(valid)
+        self._scene: Any = None
+
+    def _get_scene(self) -> Any:
+        if self._scene is None:
+            import open3d as o3d
+
+            tensor: Any = o3d.core.Tensor  # its stubs do not know numpy arrays
+            scene = o3d.t.geometry.RaycastingScene()
+            # float32 in the centred frame (see the module notes); zero-area triangles left out
+            scene.add_triangles(
+                tensor(np.asarray(self.vertices_c, dtype=np.float32)),
+                tensor(np.asarray(self.tri[self._scene_ids], dtype=np.uint32)),
+            )
+            self._scene = scene
+        return self._scene
+
+    def closest(self, points_mm: np.ndarray) -> MeshHits:
+        """Signed closest points of (M, 3) finite float64 queries in the mesh's frame (mm)."""
+        import open3d as o3d
+
+        tensor: Any = o3d.core.Tensor
+        q = points_mm - self.origin_mm
+        answer = self._get_scene().compute_closest_points(tensor(np.asarray(q, dtype=np.float32)))
+        tri_id = self._scene_ids[answer["primitive_ids"].numpy().astype(np.int64)]
+        corners = self.vertices_c[self.tri[tri_id]]  # (M, 3, 3)
+        foot, feature = closest_on_triangles(q, corners[:, 0], corners[:, 1], corners[:, 2])
+        tri_id, foot, feature = self._walk(q, tri_id, foot, feature)
+        normal = self.pseudo_normals(tri_id, feature)
+        offset = q - foot
+        distance = np.linalg.norm(offset, axis=1)
+        sign = np.sign(_dot(offset, normal))
+        return MeshHits(tri_id, feature, foot + self.origin_mm, distance * np.where(sign < 0.0, -1.0, 1.0))
+
+    def _walk(
+        self, q: np.ndarray, tri_id: np.ndarray, foot: np.ndarray, feature: np.ndarray, max_steps: int = 64
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Move to a neighbouring triangle while that one's float64 closest point is nearer.
+
+        Open3D decides in float32, and on the long slivers CAD tessellators make of planar faces its
+        choice can be off by ~0.01 mm (seen on a 12k-triangle plate). The named triangle is then
+        next to the right one, and its float64 closest point lies on the shared edge or corner:
+        stepping across that edge (or the two edges at that corner) while the distance drops fixes it.
+        """
+        d2 = np.einsum("ij,ij->i", q - foot, q - foot)
+        active = np.flatnonzero(feature != INTERIOR)
+        for _ in range(max_steps):
+            if not active.size:
+                break
+            moved = np.zeros(active.size, dtype=bool)
+            f = feature[active]
+            # edges to cross: the foot's edge, or both edges at the foot's corner
+            slots = [np.where(f >= VERTEX_A, f - VERTEX_A, f - EDGE_AB), np.where(f >= VERTEX_A, (f - VERTEX_A + 2) % 3, -1)]
+            for slot in slots:
+                use = slot >= 0
+                rows = active[use]
+                if not rows.size:
+                    continue
+                edge = self.tri_edges[tri_id[rows], slot[use]]
+                pair = self.edge_tris[edge]
+                other = np.where(pair[:, 0] == tri_id[rows], pair[:, 1], pair[:, 0])
+                ok = (other >= 0) & self._valid[np.maximum(other, 0)]
+                rows, other = rows[ok], other[ok]
+                if not rows.size:
+                    continue
+                corners = self.vertices_c[self.tri[other]]
+                f2, feat2 = closest_on_triangles(q[rows], corners[:, 0], corners[:, 1], corners[:, 2])
+                dd = np.einsum("ij,ij->i", q[rows] - f2, q[rows] - f2)
+                better = dd < d2[rows] * (1.0 - 1e-12)
+                r = rows[better]
+                tri_id[r], foot[r], feature[r], d2[r] = other[better], f2[better], feat2[better], dd[better]
+                moved[np.isin(active, r)] = True
+            active = active[moved & (feature[active] != INTERIOR)]
+        return tri_id, foot, feature
+
+    def pseudo_normals(self, tri_id: np.ndarray, feature: np.ndarray) -> np.ndarray:
+        """(M, 3) pseudo-normal (not unit) of the feature ``feature`` of triangle ``tri_id``."""
+        normal = self.face_normals[tri_id].copy()
+        on_edge = (feature >= EDGE_AB) & (feature <= EDGE_CA)
+        if on_edge.any():
+            normal[on_edge] = self.edge_normals[self.tri_edges[tri_id[on_edge], feature[on_edge] - EDGE_AB]]
+        on_vertex = feature >= VERTEX_A
+        if on_vertex.any():
+            normal[on_vertex] = self.vertex_normals[self.tri[tri_id[on_vertex], feature[on_vertex] - VERTEX_A]]
+        return normal

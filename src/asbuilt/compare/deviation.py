@@ -1,0 +1,235 @@
+"""Signed deviations of scan points from the nominal surface (a mesh, or a CAD part's exact B-rep).
+
+Sign convention (DESIGN §4): **positive = the point lies outside the nominal material** (excess),
+negative = inside (missing material). Open3D's ``compute_signed_distance`` happens to agree;
+trimesh's ``signed_distance`` is the opposite.
+
+How a distance is computed (details in :mod:`asbuilt.compare._closest` and
+:mod:`asbuilt.compare._exact`):
+
+1. Open3D's ``RaycastingScene`` (float32, in a frame centred on the nominal's bounding box) names
+   the closest triangle;
+2. the closest point on that triangle is recomputed in float64, with the feature it lies on
+   (inside, edge, vertex), and the sign is taken from that feature's angle-weighted pseudo-normal,
+   so that signs stay right on open (non-watertight) meshes and near edges and corners;
+3. for a :class:`~asbuilt.cad.CadPart` with ``exact=True``, the distance is measured again to the
+   exact B-rep face of that triangle, so that the tessellation's chord error does not appear as
+   deviation.
+
+Point outputs keep the input's order and count: a NaN input row gives NaN (and ids of -1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal, cast
+
+import numpy as np
+import numpy.typing as npt
+
+from asbuilt.errors import InputError, InvalidValueError
+from asbuilt.geometry._arrays import frozen_array
+from asbuilt.geometry.mesh import Mesh
+from asbuilt.geometry.pointcloud import PointCloud
+
+if TYPE_CHECKING:
+    from asbuilt.cad.part import CadPart
+    from asbuilt.compare._closest import MeshQuery
+    from asbuilt.compare._exact import ExactFaces
+
+__all__ = ["DEFAULT_CHUNK", "DeviationResult", "NominalSurface", "signed_distances"]
+
+DEFAULT_CHUNK = 262_144
+"""Queries per batch: bounds the temporary memory at ~100 MB whatever the scan's size."""
+
+Method = Literal["mesh", "exact"]
+
+
+@dataclass(frozen=True, slots=True)
+class DeviationResult:
+    """Signed distances of scan points to the nominal surface, row-aligned with the input points.
+
+    Attributes
+    ----------
+    distance_mm : (N,) float64
+        Signed distance (mm), positive outside the nominal material; NaN for NaN input rows.
+    closest_mm : (N, 3) float64
+        Closest point on the nominal surface (mm); NaN rows for NaN input rows.
+    triangle_id : (N,) int64
+        Closest triangle of the nominal mesh; -1 for NaN input rows.
+    face_id : (N,) int64
+        B-rep face (index into ``CadPart.faces``) of the closest triangle; -1 for meshes and NaN rows.
+    feature : (N,) int8
+        Where the mesh's closest point lies on its triangle: 0 inside, 1-3 on an edge, 4-6 on a
+        vertex; -1 for NaN rows.
+    refined : (N,) bool
+        True where the value was measured on the exact B-rep (``method == "exact"``).
+    method : {"mesh", "exact"}
+        ``"exact"``: B-rep refinement was applied; ``"mesh"``: distances to the triangles.
+    """
+
+    distance_mm: np.ndarray
+    closest_mm: np.ndarray
+    triangle_id: np.ndarray
+    face_id: np.ndarray
+    feature: np.ndarray
+    refined: np.ndarray
+    method: Method
+
+    def __post_init__(self) -> None:
+        d = frozen_array(self.distance_mm, "distance_mm", (None,), allow_nan=True, owner="DeviationResult")
+        n = d.shape[0]
+        owner = "DeviationResult"
+        object.__setattr__(self, "distance_mm", d)
+        object.__setattr__(self, "closest_mm", frozen_array(self.closest_mm, "closest_mm", (n, 3), allow_nan=True,
+                                                            owner=owner))
+        for name, dtype in (("triangle_id", np.int64), ("face_id", np.int64), ("feature", np.int8),
+                            ("refined", np.bool_)):
+            object.__setattr__(self, name, frozen_array(getattr(self, name), name, (n,), dtype=dtype, owner=owner))
+        if self.method not in ("mesh", "exact"):
+            raise InvalidValueError(f"DeviationResult.method: expected 'mesh' or 'exact', got {self.method!r}")
+
+    def __len__(self) -> int:
+        return int(self.distance_mm.shape[0])
+
+    @property
+    def valid_mask(self) -> np.ndarray:
+        """(N,) bool: True where a distance was measured (the input row was finite)."""
+        return np.isfinite(self.distance_mm)
+
+
+class NominalSurface:
+    """A nominal surface prepared once for many deviation queries (scene, pseudo-normals, B-rep faces).
+
+    Parameters
+    ----------
+    surface : Mesh or CadPart
+        The nominal, in mm, in the frame the scan points are given in.
+    exact : bool
+        For a :class:`~asbuilt.cad.CadPart`: refine distances on the exact B-rep faces (default).
+        Ignored for a :class:`~asbuilt.geometry.Mesh`.
+
+    Raises
+    ------
+    InputError
+        A mesh without triangles or of zero area.
+    """
+
+    def __init__(self, surface: Mesh | CadPart, *, exact: bool = True) -> None:
+        from asbuilt.compare._closest import MeshQuery
+
+        mesh = surface if isinstance(surface, Mesh) else getattr(surface, "mesh", None)
+        if not isinstance(mesh, Mesh):
+            raise InvalidValueError(
+                f"signed_distances: surface must be a Mesh or a CadPart, got {type(surface).__name__}"
+            )
+        self.surface = surface
+        self.mesh = mesh
+        self.query: MeshQuery = MeshQuery(mesh)
+        self.is_cad = not isinstance(surface, Mesh)
+        self.face_ids: np.ndarray | None = None
+        self.exact_faces: ExactFaces | None = None
+        if self.is_cad:
+            cad = cast("CadPart", surface)
+            self.face_ids = np.asarray(cad.face_ids, dtype=np.int64)
+            if exact:
+                from asbuilt.compare._exact import ExactFaces
+
+                self.exact_faces = ExactFaces(cad.faces, self.face_ids, self.query, float(cad.chordal_tolerance_mm))
+
+    @property
+    def method(self) -> Method:
+        """``"exact"`` when distances are refined on the B-rep, else ``"mesh"``."""
+        return "exact" if self.exact_faces is not None else "mesh"
+
+    @property
+    def face_kinds(self) -> list[str] | None:
+        """Surface kind of every B-rep face (``"plane"``, ``"cylinder"``, ...), None for a mesh or mesh-only."""
+        return None if self.exact_faces is None else list(self.exact_faces.kinds)
+
+
+def _points_array(points_mm: npt.ArrayLike | PointCloud) -> np.ndarray:
+    raw = points_mm.points_mm if isinstance(points_mm, PointCloud) else points_mm
+    try:
+        points = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidValueError(f"signed_distances: points_mm cannot be read as float64 ({exc})") from None
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InvalidValueError(f"signed_distances: points_mm: expected shape (N, 3), got {tuple(points.shape)}")
+    if np.isinf(points).any():
+        raise InvalidValueError(
+            f"signed_distances: points_mm: {int(np.isinf(points).any(axis=1).sum())} row(s) with infinite "
+            "coordinates", hint="mark missing points with NaN, not infinity"
+        )
+    if points.shape[0] == 0:
+        raise InputError("signed_distances: the scan has no points", hint="check that the scan file was read")
+    return points
+
+
+def signed_distances(
+    points_mm: npt.ArrayLike | PointCloud,
+    surface: Mesh | CadPart | NominalSurface,
+    *,
+    exact: bool = True,
+    chunk: int = DEFAULT_CHUNK,
+) -> DeviationResult:
+    """Signed shortest distance of every scan point to the nominal surface.
+
+    Parameters
+    ----------
+    points_mm : (N, 3) float64 array_like or PointCloud
+        Scan points in the nominal's frame (mm). NaN rows are points without a value: they stay NaN.
+    surface : Mesh, CadPart or NominalSurface
+        The nominal. A :class:`~asbuilt.cad.CadPart` is measured on its exact B-rep faces when
+        ``exact`` is true (see the module notes); pass a :class:`NominalSurface` to reuse the
+        preparation (scene, pseudo-normals) across calls.
+    exact : bool
+        Refine on the exact B-rep (CadPart only; ignored when ``surface`` is a NominalSurface, which
+        was prepared with its own choice).
+    chunk : int
+        Queries per batch (memory bound), > 0.
+
+    Returns
+    -------
+    DeviationResult
+        Row-aligned with ``points_mm``.
+
+    Raises
+    ------
+    InputError
+        No points, or no finite point (every row NaN).
+    InvalidValueError
+        Wrong shape, infinite coordinates, a non-positive ``chunk``, or a surface of the wrong type.
+    """
+    if not isinstance(chunk, int | np.integer) or chunk <= 0:
+        raise InvalidValueError(f"signed_distances: chunk must be a positive integer, got {chunk!r}")
+    points = _points_array(points_mm)
+    valid = np.isfinite(points).all(axis=1)
+    if not valid.any():
+        raise InputError(
+            f"signed_distances: all {points.shape[0]} scan points are NaN (no measured point)",
+            hint="the scan is empty after clean-up; check the crop box, the outlier filter or the scan file",
+        )
+    nominal = surface if isinstance(surface, NominalSurface) else NominalSurface(surface, exact=exact)
+    n = points.shape[0]
+    distance = np.full(n, np.nan)
+    closest = np.full((n, 3), np.nan)
+    triangle = np.full(n, -1, dtype=np.int64)
+    face = np.full(n, -1, dtype=np.int64)
+    feature = np.full(n, -1, dtype=np.int8)
+    refined = np.zeros(n, dtype=bool)
+    rows = np.flatnonzero(valid)
+    for start in range(0, rows.shape[0], int(chunk)):
+        idx = rows[start:start + int(chunk)]
+        block = points[idx]
+        hits = nominal.query.closest(block)
+        triangle[idx] = hits.triangle_id
+        feature[idx] = hits.feature
+        if nominal.face_ids is not None:
+            face[idx] = nominal.face_ids[hits.triangle_id]
+        if nominal.exact_faces is not None:
+            d, foot, ref = nominal.exact_faces.refine(block, hits)
+            distance[idx], closest[idx], refined[idx] = d, foot, ref
+        else:
+            distance[idx], closest[idx] = hits.distance_mm, hits.foot_mm
+    return DeviationResult(distance, closest, triangle, face, feature, refined, nominal.method)
