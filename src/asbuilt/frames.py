@@ -65,7 +65,7 @@ class Rigid3:
         from scipy.spatial.transform import Rotation
 
         rotvec = frozen_array(rotvec_rad, "rotvec_rad", (3,), owner="Rigid3")
-        return cls(Rotation.from_rotvec(np.array(rotvec)).as_matrix(), translation_mm)
+        return cls(Rotation.from_rotvec(np.array(rotvec)).as_matrix(), np.asarray(translation_mm, dtype=np.float64))
 
     @classmethod
     def look_at(cls, eye_mm: npt.ArrayLike, target_mm: npt.ArrayLike, up: npt.ArrayLike = (0.0, 0.0, 1.0)) -> Rigid3:

@@ -93,7 +93,8 @@ def _wedge() -> Mesh:
     length, half_height = 30.0, 10.0
     w = length * np.tan(np.radians(10.0))
     xy = np.array([[length, 0.0], [0.0, w], [0.0, -w]])
-    vertices = np.vstack([np.column_stack([xy, np.full(3, -half_height)]), np.column_stack([xy, np.full(3, half_height)])])
+    vertices = np.vstack([np.column_stack([xy, np.full(3, -half_height)]),
+                          np.column_stack([xy, np.full(3, half_height)])])
     faces = np.array([[2, 1, 0], [4, 5, 3], [4, 3, 0], [1, 4, 0], [5, 4, 1], [2, 5, 1], [3, 5, 2], [0, 3, 2]])
     return Mesh(vertices, faces)
 

@@ -119,6 +119,7 @@ def test_public_api_is_all_and_import_is_cheap() -> None:
     for name in compare.__all__:
         assert hasattr(compare, name), name
     code = ("import sys, asbuilt.compare;"
-            "print(','.join(m for m in ('open3d', 'OCP', 'build123d', 'trimesh', 'scipy.spatial') if m in sys.modules))")
+            "heavy = ('open3d', 'OCP', 'build123d', 'trimesh', 'scipy.spatial');"
+            "print(','.join(m for m in heavy if m in sys.modules))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert loaded == ""

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from asbuilt.cli import _console
 from asbuilt.errors import EXIT_VERDICT_FAIL, InputError
+
+if TYPE_CHECKING:
+    from asbuilt.frames import Rigid3
 
 
 def _parse_box(text: str | None) -> tuple[list[float], list[float]] | None:
@@ -24,7 +27,7 @@ def _parse_box(text: str | None) -> tuple[list[float], list[float]] | None:
     return values[:3], values[3:]
 
 
-def _read_initial(path: Path | None):  # type: ignore[no-untyped-def]
+def _read_initial(path: Path | None) -> Rigid3 | None:
     from asbuilt.frames import Rigid3
 
     if path is None:
@@ -34,6 +37,8 @@ def _read_initial(path: Path | None):  # type: ignore[no-untyped-def]
     except (OSError, ValueError) as exc:
         raise InputError(f"--initial {path}: cannot read a JSON 4x4 matrix ({exc})") from None
     matrix = data.get("cad_from_scan", data.get("scan_to_cad", data)) if isinstance(data, dict) else data
+    if matrix is None:
+        raise InputError(f"--initial {path}: expected a 4x4 matrix or {{\"cad_from_scan\": 4x4}}")
     return Rigid3.from_matrix(matrix)
 
 
@@ -52,7 +57,9 @@ def inspect_command(
     ] = None,
     no_align: Annotated[bool, typer.Option("--no-align", help="The scan is already in the CAD frame.")] = False,
     keep_plane: Annotated[bool, typer.Option("--keep-plane", help="Do not look for a support plane.")] = False,
-    crop: Annotated[str | None, typer.Option("--crop", help="xmin,ymin,zmin,xmax,ymax,zmax in mm (scan frame).")] = None,
+    crop: Annotated[
+        str | None, typer.Option("--crop", help="xmin,ymin,zmin,xmax,ymax,zmax in mm (scan frame).")
+    ] = None,
     out: Annotated[Path, typer.Option("--out", help="Run folder (replaced when the run succeeds).")] = Path(
         "inspection"
     ),

@@ -252,7 +252,8 @@ class MeshQuery:
             moved = np.zeros(active.size, dtype=bool)
             f = feature[active]
             # edges to cross: the foot's edge, or both edges at the foot's corner
-            slots = [np.where(f >= VERTEX_A, f - VERTEX_A, f - EDGE_AB), np.where(f >= VERTEX_A, (f - VERTEX_A + 2) % 3, -1)]
+            slots = [np.where(f >= VERTEX_A, f - VERTEX_A, f - EDGE_AB),
+                     np.where(f >= VERTEX_A, (f - VERTEX_A + 2) % 3, -1)]
             for slot in slots:
                 use = slot >= 0
                 rows = active[use]

@@ -15,6 +15,12 @@ from asbuilt.geometry._arrays import frozen_array
 
 __all__ = ["CameraIntrinsics"]
 
+# Newton inversion of the distortion (see CameraIntrinsics.normalize_pixels)
+_NEWTON_STEP = 1e-7
+_NEWTON_TOL = 1e-15
+_NEWTON_ITERATIONS = 30
+_NEWTON_CHUNK = 32768
+
 _DIST_LENGTHS = (0, 4, 5, 8)
 
 
@@ -108,20 +114,60 @@ class CameraIntrinsics:
     def normalize_pixels(self, pixels: npt.ArrayLike) -> np.ndarray:
         """Pixels ``(N, 2)`` -> undistorted normalized coordinates ``(N, 2)`` (``x/z, y/z``).
 
-        Inverts the distortion with OpenCV's iterative solver run to convergence (1e-14), so that
-        ``project`` of the result returns the input pixels to ~1e-9 px inside the image.
+        The distortion is inverted by a vectorised Newton solver in float64 to machine precision
+        (~10x faster than OpenCV's iterative ``undistortPoints`` run to 1e-14, which is the fallback
+        where Newton does not converge, e.g. far outside the image). ``project`` of the result returns
+        the input pixels to ~1e-9 px.
         """
-        import cv2
-
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        K = self.K
+        y = (px[:, 1] - K[1, 2]) / K[1, 1]
+        x = (px[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+        target = np.column_stack([x, y])
         if not self.has_distortion:
-            K = self.K
-            y = (px[:, 1] - K[1, 2]) / K[1, 1]
-            x = (px[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-            return np.column_stack([x, y])
-        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
-        out = cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.dist, None, None, None, criteria)
-        return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+            return target
+        out = np.empty_like(target)
+        failed: list[np.ndarray] = []
+        for start in range(0, len(target), _NEWTON_CHUNK):
+            solved, ok = self._newton_undistort(target[start:start + _NEWTON_CHUNK])
+            out[start:start + _NEWTON_CHUNK] = solved
+            if not ok.all():
+                failed.append(start + np.flatnonzero(~ok))
+        if failed:
+            import cv2
+
+            rest = np.concatenate(failed)
+            criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+            fallback = cv2.undistortPoints(px[rest].reshape(-1, 1, 2), self.K, self.dist, None, None, None, criteria)
+            out[rest] = np.asarray(fallback, dtype=np.float64).reshape(-1, 2)
+        return out
+
+    def _newton_undistort(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Solve ``distort_normalized(x) = target`` for ``(M, 2)`` targets; returns ``(x, converged)``.
+
+        Written by hand because OpenCV only offers a fixed-point iteration, which converges slowly (and
+        not at all for strong distortion) at the 1e-15 precision the renderers need.
+        """
+        x = target.copy()
+        h = _NEWTON_STEP
+        tol = _NEWTON_TOL * (1.0 + np.abs(target).max(axis=1))
+        dx_h, dy_h = np.array([h, 0.0]), np.array([0.0, h])
+        converged = np.zeros(len(x), dtype=bool)
+        for _ in range(_NEWTON_ITERATIONS):
+            f = self.distort_normalized(x) - target
+            converged = np.abs(f).max(axis=1) <= tol
+            if converged.all():
+                break
+            fx = (self.distort_normalized(x + dx_h) - target - f) / h
+            fy = (self.distort_normalized(x + dy_h) - target - f) / h
+            det = fx[:, 0] * fy[:, 1] - fy[:, 0] * fx[:, 1]
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                step = np.column_stack([(fy[:, 1] * f[:, 0] - fy[:, 0] * f[:, 1]) / det,
+                                        (fx[:, 0] * f[:, 1] - fx[:, 1] * f[:, 0]) / det])
+            step[converged | ~np.isfinite(step).all(axis=1)] = 0.0
+            x -= step
+        f = self.distort_normalized(x) - target
+        return x, np.abs(f).max(axis=1) <= 1e-13 * (1.0 + np.abs(target).max(axis=1))
 
     def undistort_points(self, pixels: npt.ArrayLike) -> np.ndarray:
         """Distorted pixels ``(N, 2)`` -> the pixels an ideal (distortion-free) camera with the same K sees."""
@@ -164,8 +210,10 @@ class CameraIntrinsics:
     def from_dict(cls, data: dict[str, object]) -> CameraIntrinsics:
         """Inverse of :meth:`to_dict`."""
         try:
-            width, height = data["size"]  # type: ignore[misc]
-            return cls(np.asarray(data["K"]), np.asarray(data.get("dist", ())), int(width), int(height))
+            size = data["size"]
+            if not isinstance(size, (list, tuple)) or len(size) != 2:
+                raise ValueError(f"size must be [width, height], got {size!r}")
+            return cls(np.asarray(data["K"]), np.asarray(data.get("dist", ())), int(size[0]), int(size[1]))
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidValueError(
                 f"camera intrinsics: expected keys K, dist, size=[width, height] ({exc})"

@@ -82,7 +82,7 @@ class Mesh:
 
         mesh = trimesh.Trimesh(self.vertices_mm.copy(), self.faces.copy(), process=False)
         if self.vertex_colors is not None:
-            mesh.visual.vertex_colors = np.column_stack(
+            mesh.visual.vertex_colors = np.column_stack(  # type: ignore[union-attr]
                 [self.vertex_colors, np.full(len(self.vertex_colors), 255, np.uint8)]
             )
         return mesh

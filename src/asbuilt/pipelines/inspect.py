@@ -220,7 +220,7 @@ def inspect_scan(
         "chordal_tolerance_mm": chordal_tolerance_mm,
         "tolerance": None if tolerance is None else {"upper_mm": tolerance.upper_mm, "lower_mm": tolerance.lower_mm},
     }
-    report = InspectionModel(
+    report = InspectionModel.model_validate(dict(
         alignment=alignment.to_dict(),
         deviation=stats,
         tolerance=options["tolerance"],
@@ -236,7 +236,7 @@ def inspect_scan(
         warnings=warnings,
         provenance=provenance(inputs={"scan": scan_path, "cad": cad_path}, options=options,
                               seconds=time.perf_counter() - start, timings=timings),
-    )
+    ))
     return Inspection(report, points_cad, distance, cad_mesh)
 
 
@@ -267,7 +267,8 @@ def write_inspection(outdir: Path, inspection: Inspection) -> list[str]:
     write_point_cloud(outdir / "deviations.ply", cloud)
     write_point_cloud(outdir / "colormap.glb", cloud.select(cloud.valid_mask))
     atomic_write_bytes(outdir / "histogram.png", histogram_png(inspection.deviation_mm, scale))
-    atomic_write_bytes(outdir / "snapshots.png", snapshots_png(inspection.points_cad_mm, inspection.deviation_mm, scale))
+    snapshots = snapshots_png(inspection.points_cad_mm, inspection.deviation_mm, scale)
+    atomic_write_bytes(outdir / "snapshots.png", snapshots)
     files = ["inspection.json", "deviations.ply", "colormap.glb", "histogram.png", "snapshots.png"]
     if report.faces:
         buffer = _io.StringIO()

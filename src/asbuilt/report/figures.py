@@ -41,7 +41,7 @@ class ColorScale:
         return cls(-span, span, lower_tol_mm, upper_tol_mm)
 
 
-def _cmap():  # type: ignore[no-untyped-def]
+def _cmap():  # returns a matplotlib Colormap; matplotlib loads lazily
     import matplotlib
 
     return matplotlib.colormaps["RdBu_r"]

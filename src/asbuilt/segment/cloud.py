@@ -35,11 +35,11 @@ def _finite_rows(points_mm: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     points = np.asarray(points_mm, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
         raise InvalidValueError(f"points_mm: expected shape (N, 3), got {points.shape}")
-    valid = np.isfinite(points).all(axis=1)
+    valid = np.asarray(np.isfinite(points).all(axis=1))
     return points, valid
 
 
-def _o3d_cloud(points: np.ndarray):  # type: ignore[no-untyped-def]
+def _o3d_cloud(points: np.ndarray):  # returns an open3d PointCloud; open3d loads lazily
     import open3d as o3d
 
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(points)))
@@ -119,7 +119,7 @@ def fit_support_plane(
         return None
     normal = np.asarray(model[:3], dtype=np.float64)
     scale = np.linalg.norm(normal)
-    normal, offset = normal / scale, float(model[3]) / scale
+    normal, offset = normal / scale, float(model[3] / scale)
     rest = np.ones(index.size, dtype=bool)
     rest[inliers] = False
     heights = points[index[rest]] @ normal + offset
@@ -145,11 +145,11 @@ def fit_support_plane(
     normal = fitted if np.dot(fitted, normal) > 0 else -fitted
     offset = -float(np.dot(normal, centroid))
     residual = plane_pts @ normal + offset
-    band = min(threshold_mm, max(4.0 * 1.4826 * float(np.median(np.abs(residual - np.median(residual)))), 1e-6))
+    band = float(min(threshold_mm, max(4.0 * 1.4826 * float(np.median(np.abs(residual - np.median(residual)))), 1e-6)))
     all_heights = np.where(valid, points @ normal + offset, np.nan)
     with np.errstate(invalid="ignore"):
         inlier_mask = valid & (all_heights <= band)  # the band, and what lies below the table
-    return PlaneFit(frozen_array(normal, "normal", (3,)), offset, inlier_mask, band)
+    return PlaneFit(frozen_array(normal, "normal", (3,)), offset, inlier_mask, float(band))
 
 
 def main_cluster_mask(

@@ -3,11 +3,8 @@
 The same model serves as a projector (an "inverse camera": a world point lights the projector pixel
 it projects to), see :mod:`asbuilt.synth.projector`.
 
-Rays go through the undistorted normalized coordinates of the pixels. Without distortion that is
-:meth:`CameraIntrinsics.normalize_pixels` itself; with distortion the inverse of
-:meth:`CameraIntrinsics.distort_normalized` is solved by Newton's method in float64 to machine
-precision (a vectorised solver ~10x faster than OpenCV's iterative ``undistortPoints`` at 1e-14),
-falling back to ``normalize_pixels`` where Newton does not converge. Either way ``project`` of a ray
+Rays go through the undistorted normalized coordinates of the pixels
+(:meth:`CameraIntrinsics.normalize_pixels`, exact to machine precision), so ``project`` of a ray
 returns its pixel to ~1e-9 px.
 """
 
@@ -25,9 +22,6 @@ from asbuilt.geometry.camera import CameraIntrinsics
 
 __all__ = ["PinholeCamera", "pixel_grid", "transform_points"]
 
-_NEWTON_STEP = 1e-7
-_NEWTON_TOL = 1e-15
-_NEWTON_ITERATIONS = 30
 
 
 def pixel_grid(width: int, height: int, rows: slice | None = None) -> np.ndarray:
@@ -36,55 +30,6 @@ def pixel_grid(width: int, height: int, rows: slice | None = None) -> np.ndarray
     ys, xs = np.meshgrid(np.arange(r.start, r.stop, r.step, dtype=np.float64), np.arange(width, dtype=np.float64),
                          indexing="ij")
     return np.column_stack([xs.ravel(), ys.ravel()])
-
-
-def _newton_chunk(intrinsics: CameraIntrinsics, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Solve ``distort_normalized(x) = target`` for one chunk; returns (x, converged)."""
-    x = target.copy()
-    h = _NEWTON_STEP
-    tol = _NEWTON_TOL * (1.0 + np.maximum(np.abs(target[:, 0]), np.abs(target[:, 1])))
-    dx_h = np.array([h, 0.0])
-    dy_h = np.array([0.0, h])
-    converged = np.zeros(len(x), dtype=bool)
-    for _ in range(_NEWTON_ITERATIONS):
-        f = intrinsics.distort_normalized(x) - target
-        converged = np.maximum(np.abs(f[:, 0]), np.abs(f[:, 1])) <= tol
-        if converged.all():
-            break
-        fx = (intrinsics.distort_normalized(x + dx_h) - target - f) / h
-        fy = (intrinsics.distort_normalized(x + dy_h) - target - f) / h
-        det = fx[:, 0] * fy[:, 1] - fy[:, 0] * fx[:, 1]
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            step_x = (fy[:, 1] * f[:, 0] - fy[:, 0] * f[:, 1]) / det
-            step_y = (fx[:, 0] * f[:, 1] - fx[:, 1] * f[:, 0]) / det
-        step = np.column_stack([step_x, step_y])
-        step[converged | ~(np.isfinite(step_x) & np.isfinite(step_y))] = 0.0
-        x -= step
-    return x, converged
-
-
-def _undistort(intrinsics: CameraIntrinsics, pixels: np.ndarray, chunk: int = 32768) -> np.ndarray:
-    """Pixels (N, 2) -> undistorted normalized coordinates (N, 2), exact (see the module notes)."""
-    if not intrinsics.has_distortion:
-        return intrinsics.normalize_pixels(pixels)
-    K = intrinsics.K
-    yd = (pixels[:, 1] - K[1, 2]) / K[1, 1]
-    xd = (pixels[:, 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
-    target = np.column_stack([xd, yd])
-    out = np.empty_like(target)
-    bad: list[np.ndarray] = []
-    for start in range(0, len(target), chunk):
-        x, ok = _newton_chunk(intrinsics, target[start:start + chunk])
-        out[start:start + chunk] = x
-        if not ok.all():
-            bad.append(start + np.flatnonzero(~ok))
-    if bad:
-        rest = np.concatenate(bad)
-        f = intrinsics.distort_normalized(out[rest]) - target[rest]
-        rest = rest[~(np.abs(f).max(axis=1) <= 1e-13)]
-        if rest.size:
-            out[rest] = intrinsics.normalize_pixels(pixels[rest])
-    return out
 
 
 def transform_points(b_from_a: Rigid3, points: np.ndarray) -> np.ndarray:
@@ -146,7 +91,7 @@ class PinholeCamera:
     def normalized(self, pixels: npt.ArrayLike) -> np.ndarray:
         """Pixels (N, 2) -> undistorted normalized coordinates (N, 2) ``(x/z, y/z)``, exact."""
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        return _undistort(self.intrinsics, px)
+        return self.intrinsics.normalize_pixels(px)
 
     def rays_cam(self, pixels: npt.ArrayLike) -> np.ndarray:
         """Camera-frame ray directions (N, 3) with z = 1 (so a hit distance along them is the depth)."""

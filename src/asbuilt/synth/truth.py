@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -23,6 +21,7 @@ import numpy as np
 
 from asbuilt.errors import InputError, InvalidValueError
 from asbuilt.frames import Rigid3
+from asbuilt.io.atomic import atomic_path, atomic_write_text
 from asbuilt.synth.camera import PinholeCamera, pixel_grid
 
 __all__ = ["TRUTH_SCHEMA", "FrameTruth", "read_truth", "to_jsonable", "write_truth"]
@@ -178,19 +177,6 @@ def to_jsonable(value: Any) -> Any:
     return value
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_truth(outdir: str | Path, truth: Mapping[str, Any], arrays: Mapping[str, np.ndarray] | None = None,
                 *, compress: bool = True) -> Path:
     """Write ``truth.json`` (and ``truth.npz`` when there are arrays) into ``outdir``; returns the JSON's path.
@@ -211,21 +197,14 @@ def write_truth(outdir: str | Path, truth: Mapping[str, Any], arrays: Mapping[st
         data["arrays_file"] = TRUTH_NPZ
         data["arrays"] = {k: {"shape": list(np.shape(v)), "dtype": str(np.asarray(v).dtype)}
                           for k, v in sorted(arrays.items())}
-        def write_npz(tmp: str) -> None:
-            # an ordinary .npz (np.load reads it), deflated at level 1: ~4x faster than np.savez_compressed
-            method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
-            with zipfile.ZipFile(tmp, "w", compression=method, compresslevel=1 if compress else None) as zf:
-                for name, value in arrays.items():
-                    with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
-                        np.lib.format.write_array(fh, np.ascontiguousarray(value), allow_pickle=False)
-
-        _atomic_write(out / TRUTH_NPZ, write_npz)
-    text = json.dumps(data, indent=1, allow_nan=False)
-
-    def write_json(tmp: str) -> None:
-        Path(tmp).write_text(text + "\n", encoding="utf-8")
-
-    _atomic_write(out / TRUTH_JSON, write_json)
+        # an ordinary .npz (np.load reads it), deflated at level 1: ~4x faster than np.savez_compressed
+        method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+        with atomic_path(out / TRUTH_NPZ) as tmp, \
+                zipfile.ZipFile(tmp, "w", compression=method, compresslevel=1 if compress else None) as zf:
+            for name, value in arrays.items():
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                    np.lib.format.write_array(fh, np.ascontiguousarray(value), allow_pickle=False)
+    atomic_write_text(out / TRUTH_JSON, json.dumps(data, indent=1, allow_nan=False) + "\n")
     return out / TRUTH_JSON
 
 
