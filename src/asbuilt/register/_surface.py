@@ -19,6 +19,7 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
+from asbuilt.compare._closest import closest_on_triangles
 from asbuilt.errors import InputError
 from asbuilt.geometry.mesh import Mesh
 
@@ -274,26 +275,8 @@ class SampledSurface:
 
 def _point_triangle_distance(q: np.ndarray, tri: np.ndarray) -> np.ndarray:
     """(M,) float64 distances of points q (M, 3) to triangles tri (M, 3, 3)."""
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    ab, ac = b - a, c - a
-    n = np.cross(ab, ac)
-    nn = np.einsum("mi,mi->m", n, n)
-    ap = q - a
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # barycentric coordinates of the projection onto the plane
-        v = np.einsum("mi,mi->m", np.cross(ap, ac), n) / nn
-        w = np.einsum("mi,mi->m", np.cross(ab, ap), n) / nn
-        plane = np.abs(np.einsum("mi,mi->m", ap, n)) / np.sqrt(nn)
-    inside = (nn > 0) & (v >= 0) & (w >= 0) & (v + w <= 1)
-
-    def segment(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
-        d = p1 - p0
-        dd = np.einsum("mi,mi->m", d, d)
-        t = np.clip(np.einsum("mi,mi->m", q - p0, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-        return np.linalg.norm(q - (p0 + t[:, None] * d), axis=1)
-
-    edges = np.minimum(np.minimum(segment(a, b), segment(b, c)), segment(c, a))
-    return np.where(inside, plane, edges)
+    foot, _ = closest_on_triangles(q, tri[:, 0], tri[:, 1], tri[:, 2])
+    return np.asarray(np.linalg.norm(q - foot, axis=1))
 
 
 def voxel_subsample(
