@@ -1,0 +1,1 @@
+"""Scanning stages: structured light (``asbuilt.scan.structured_light``)."""

@@ -1,0 +1,51 @@
+"""Small rendered structured-light rigs (camera 320x240, projector 256x160) shared by the scan tests."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from asbuilt.frames import Rigid3
+from asbuilt.geometry import CameraIntrinsics
+from asbuilt.synth import Material, PinholeCamera, Scene, SceneObject, Table, prepare_capture, sphere
+from asbuilt.synth.projector import ProjectorSetup
+
+CAMERA_SIZE = (320, 240)
+PROJECTOR_SIZE = (256, 160)
+TARGET_MM = np.array([0.0, 0.0, 20.0])
+
+
+@dataclass(frozen=True)
+class Rig:
+    camera: PinholeCamera
+    projector: PinholeCamera
+    setup: ProjectorSetup
+    scene: Scene
+
+    @property
+    def projector_from_camera(self) -> Rigid3:
+        return self.projector.cam_from_world @ self.camera.cam_from_world.inverse()
+
+
+def rig_cameras(*, distortion: bool = False) -> tuple[PinholeCamera, PinholeCamera]:
+    """Camera left, projector right (baseline ~120 mm) at ~400 mm from a target above the table."""
+    dist = (-0.08, 0.03, 0.0005, -0.0003, 0.0) if distortion else ()
+    cam_k = CameraIntrinsics.from_fov(*CAMERA_SIZE, hfov_deg=40.0, dist=dist)
+    prj_k = CameraIntrinsics.from_fov(*PROJECTOR_SIZE, hfov_deg=45.0, dist=(0.02, 0.0, 0.0, 0.0) if distortion else ())
+    camera = PinholeCamera.look_at(cam_k, [-40.0, -150.0, 380.0], TARGET_MM, up=[0.0, 1.0, 0.0])
+    projector = PinholeCamera.look_at(prj_k, [80.0, -150.0, 380.0], TARGET_MM, up=[0.0, 1.0, 0.0])
+    return camera, projector
+
+
+@cache
+def sphere_rig(distortion: bool = False, diameter_mm: float = 60.0) -> Rig:
+    """A matte sphere on a grey table."""
+    camera, projector = rig_cameras(distortion=distortion)
+    scene = Scene((SceneObject.from_part(sphere(diameter_mm), Rigid3(np.eye(3), np.zeros(3)),
+                                         material=Material(np.array([0.7, 0.7, 0.7]))),),
+                  table=Table(Material(np.array([0.6, 0.6, 0.6]))))
+    return Rig(camera, projector, prepare_capture(scene, camera, projector, supersample=3), scene)
+
+
