@@ -53,7 +53,7 @@ class CoverageResult:
     sample_weight_mm2 : (S,) float64
         Area each sample stands for (mm²); they sum to the CAD's (mesh) area.
     distance_mm : (S,) float64
-        Distance from each sample to the nearest kept scan point (mm, unsigned).
+        Distance from each covered sample to the nearest kept scan point (mm, unsigned); inf where not covered.
     covered : (S,) bool
         Sample covered (see the module notes).
     radius_mm : float
@@ -205,9 +205,13 @@ def scan_coverage(
     if radius <= 0.0:
         # one point, or all feet on one spot: only that spot is covered; use the mesh's resolution
         radius = 1e-6 * float(np.linalg.norm(np.ptp(mesh.vertices_mm, axis=0)))
-    foot_distance, _ = feet_tree.query(sample_points, workers=-1)
+    # Bounded queries: an unbounded nearest-neighbour search from a sample far from the scan (an
+    # unscanned face) visits every tree cell within that distance, which made this step ~10x slower.
+    foot_distance, _ = feet_tree.query(sample_points, distance_upper_bound=radius * (1.0 + 1e-12), workers=-1)
     covered = foot_distance <= radius
-    distance, _ = cKDTree(raw).query(sample_points, workers=-1)
+    distance = np.full(sample_points.shape[0], np.inf)
+    if covered.any():
+        distance[covered], _ = cKDTree(raw).query(sample_points[covered], workers=-1)
     covered_pct = float(100.0 * weight[covered].sum() / weight.sum())
     hausdorff = float(distance[covered].max()) if covered.any() else None
     face_pct = None

@@ -74,6 +74,8 @@ SCREEN_ITERATIONS = 8
 KEEP_AFTER_SCREEN = 8
 #: most tied poses refined at full resolution
 MAX_TIED = 4
+#: points of the intermediate refinement (to convergence) before the full-resolution pass
+MID_POINTS = 20_000
 
 
 class Candidate(NamedTuple):
@@ -354,14 +356,18 @@ def align_scan_to_cad(
     gap_coarse = float("inf") if second is None else float(scored.score[second] - scored.score[best])
     margin_coarse = 1.0 if second is None else _margin(scored, best, second)
 
+    # converge on a subset first: the full-resolution pass then needs only a few iterations
+    mid = full if full.shape[0] <= MID_POINTS else full[gen.choice(full.shape[0], MID_POINTS, replace=False)]
+    mids = refine_batch(mid, surface, [coarse[k].cad_from_scan for k in tied], max_iterations=50,
+                        tolerance_mm=final_tol, kernel=kernel, start_sigma_mm=tau)
     finals = refine_batch(
         full,
         surface,
-        [coarse[k].cad_from_scan for k in tied],
+        [m.cad_from_scan for m in mids],
         max_iterations=50,
         tolerance_mm=final_tol,
         kernel=kernel,
-        start_sigma_mm=tau,
+        start_sigma_mm=max(m.sigma_mm for m in mids),
     )
     tau_full = _tau(finals, diagonal)
     finals = [_with_inlier(r, tau_full) for r in finals]
@@ -395,7 +401,8 @@ def align_scan_to_cad(
     return _finish(
         final, final.cad_from_scan, candidates, [all_sources[k] for k in screen_order], ambiguous, gap, margin,
         method, float(scored_full.score[pick]),
-        screen[kept[winner]].iterations + coarse[winner].iterations + final.iterations, tau_full,
+        screen[kept[winner]].iterations + coarse[winner].iterations + mids[pick].iterations + final.iterations,
+        tau_full,
         n_tied=len(still_tied) + 1,
     )
 

@@ -7,21 +7,25 @@ result. Every function here returns a boolean mask over the input, in the input'
 from asbuilt.segment.cloud import (
     CleanupResult,
     PlaneFit,
+    VoxelGroups,
     clean_scan,
     crop_box_mask,
     estimate_spacing_mm,
     fit_support_plane,
     main_cluster_mask,
+    neighbourhood_scale_mm,
     statistical_outlier_mask,
 )
 
 __all__ = [
     "CleanupResult",
     "PlaneFit",
+    "VoxelGroups",
     "clean_scan",
     "crop_box_mask",
     "estimate_spacing_mm",
     "fit_support_plane",
     "main_cluster_mask",
+    "neighbourhood_scale_mm",
     "statistical_outlier_mask",
 ]

@@ -20,11 +20,13 @@ from asbuilt.geometry._arrays import frozen_array
 __all__ = [
     "CleanupResult",
     "PlaneFit",
+    "VoxelGroups",
     "clean_scan",
     "crop_box_mask",
     "estimate_spacing_mm",
     "fit_support_plane",
     "main_cluster_mask",
+    "neighbourhood_scale_mm",
     "statistical_outlier_mask",
 ]
 
@@ -96,6 +98,7 @@ def fit_support_plane(
     min_share: float = 0.15,
     rng: np.random.Generator | int | None = None,
     iterations: int = 2000,
+    max_ransac_points: int = 100_000,
 ) -> PlaneFit | None:
     """Find the plane the part stands on (RANSAC, as in source ``002_*``), or ``None`` if there is none.
 
@@ -103,6 +106,9 @@ def fit_support_plane(
     points, at least 80 % of the other points lie on one side of it, and it is wider than their
     footprint (a table extends beyond what stands on it). The large flat face of a part scanned
     alone fails the last test and is kept.
+
+    RANSAC and the tests run on at most ``max_ransac_points`` random points; the plane is then
+    refined, and its band measured, on all the points within ``threshold_mm`` of it.
     """
     import open3d as o3d
 
@@ -110,8 +116,11 @@ def fit_support_plane(
     index = np.flatnonzero(valid)
     if index.size < 100:
         return None
-    seed = int(np.random.default_rng(rng).integers(0, 2**31 - 1))
-    o3d.utility.random.seed(seed)
+    gen = np.random.default_rng(rng)
+    o3d.utility.random.seed(int(gen.integers(0, 2**31 - 1)))
+    all_valid = index
+    if index.size > max_ransac_points:
+        index = np.sort(gen.choice(index, max_ransac_points, replace=False))
     cloud = _o3d_cloud(points[index])
     model, inliers = cloud.segment_plane(distance_threshold=threshold_mm, ransac_n=3, num_iterations=iterations)
     inliers = np.asarray(inliers, dtype=np.int64)
@@ -137,9 +146,11 @@ def fit_support_plane(
         span_rest = np.subtract(*np.percentile(rest_pts @ basis, [90, 10], axis=0))
         if np.any(span_plane < 1.05 * span_rest):
             return None
-    # Refit by least squares on the RANSAC inliers and narrow the band to the plane's own noise
-    # (4 robust sigmas): the RANSAC radius is a search radius, and using it as the band would take
-    # the bottom millimetres of the part along with the table.
+    # Refit by least squares on all points within the RANSAC radius and narrow the band to the plane's
+    # own noise (4 robust sigmas): the RANSAC radius is a search radius, and using it as the band would
+    # take the bottom millimetres of the part along with the table.
+    near = np.abs(points[all_valid] @ normal + offset) <= threshold_mm
+    plane_pts = points[all_valid[near]]
     centroid = plane_pts.mean(axis=0)
     fitted = np.linalg.svd(plane_pts - centroid, full_matrices=False)[2][2]
     normal = fitted if np.dot(fitted, normal) > 0 else -fitted
@@ -215,21 +226,34 @@ def clean_scan(
     spacing_mm: float | None = None,
     remove_plane: bool = True,
     crop: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+    min_neighbours: int = 4,
     rng: np.random.Generator | int | None = None,
 ) -> CleanupResult:
     """Decide which scan points belong to the part: crop, outliers, support plane, main cluster.
+
+    The support plane goes first (RANSAC on everything). The points left are grouped in voxels as
+    large as a point's neighbourhood of ~8 points. A voxel whose
+    3x3x3 block of voxels holds at most ``min_neighbours`` points is isolated: its points are
+    outliers (a surface, even a defect's, is dense; stray points are not). Clustering runs on the
+    voxel centroids and its verdict applies to every point of a voxel: ~8x fewer points than
+    point-wise, and insensitive to the density changes where several views overlap.
 
     Parameters
     ----------
     points_mm : (N, 3) float64
         The scan; NaN rows are excluded.
     spacing_mm : float, optional
-        Typical distance between neighbouring points; estimated from the data when omitted. Sets the
-        plane band (3 spacings) and the cluster radius (4 spacings).
+        Neighbourhood scale (mm): the typical distance of a point to its 8th nearest neighbour;
+        estimated from the data when omitted. Sets the voxel (1 scale), the plane's RANSAC radius
+        (1 scale) and the cluster radius (3 scales).
     remove_plane : bool
         Look for and exclude a support plane.
     crop : (min (3,), max (3,)), optional
         Keep only points inside this box.
+    min_neighbours : int
+        Isolation threshold (points in a voxel's 3x3x3 block, itself included).
+    rng : numpy.random.Generator or int or None
+        Seeds the plane's RANSAC.
     """
     points, valid = _finite_rows(points_mm)
     if not valid.any():
@@ -240,25 +264,106 @@ def clean_scan(
         inside = crop_box_mask(points, crop[0], crop[1])
         reasons["crop"] = int((keep & ~inside).sum())
         keep &= inside
-    if spacing_mm is None:
-        spacing_mm = estimate_spacing_mm(points[keep])
-    inliers = statistical_outlier_mask(np.where(keep[:, None], points, np.nan))
-    reasons["outlier"] = int((keep & ~inliers).sum())
-    keep &= inliers
+    if not keep.any():
+        raise InputError("no scan point lies inside the crop box", hint="check --crop (mm, scan frame)")
+    scale = float(spacing_mm) if spacing_mm is not None else neighbourhood_scale_mm(points[keep])
     plane = None
     if remove_plane:
-        plane = fit_support_plane(np.where(keep[:, None], points, np.nan), threshold_mm=3.0 * spacing_mm, rng=rng)
+        plane = fit_support_plane(np.where(keep[:, None], points, np.nan), threshold_mm=scale, rng=rng)
         if plane is not None:
             reasons["support_plane"] = int((keep & plane.inlier_mask).sum())
             keep &= ~plane.inlier_mask
+    if not keep.any():
+        raise InputError("the scan holds only its support plane", hint="check the file, or pass --keep-plane")
+    groups = VoxelGroups.of(points, keep, scale)
+    # isolated points: at most ``min_neighbours`` points within about a voxel, where a surface has ~8 or more
+    inliers = groups.expand(groups.neighbourhood_counts() > min_neighbours)
+    reasons["outlier"] = int((keep & ~inliers).sum())
+    keep &= inliers
     if keep.sum() > 10:
-        cluster = main_cluster_mask(np.where(keep[:, None], points, np.nan), eps_mm=4.0 * spacing_mm)
+        groups = VoxelGroups.of(points, keep, scale)
+        cluster = groups.expand(main_cluster_mask(groups.centroids, eps_mm=3.0 * scale, min_points=4))
         reasons["clutter"] = int((keep & ~cluster).sum())
         keep &= cluster
     if not keep.any():
         raise InputError("clean-up left no points of the part", hint="check --crop, or pass --keep-plane")
     log.debug("clean-up excluded %s", reasons)
     return CleanupResult(keep, reasons, plane)
+
+
+@dataclass(frozen=True, slots=True)
+class VoxelGroups:
+    """Points grouped by the cubic voxel they fall in.
+
+    Attributes
+    ----------
+    centroids : (M, 3) float64
+        Mean of the points of each occupied voxel (mm).
+    group : (N,) int64
+        Voxel of each input point, -1 for points left out.
+    keys : (M,) int64
+        Sorted linear index of each voxel's cell.
+    counts : (M,) int64
+        Points in each voxel.
+    span : (3,) int64
+        Cells along x, y, z (keys are ``(x * span_y + y) * span_z + z``).
+    """
+
+    centroids: np.ndarray
+    group: np.ndarray
+    keys: np.ndarray
+    counts: np.ndarray
+    span: np.ndarray
+
+    @classmethod
+    def of(cls, points: np.ndarray, include: np.ndarray, voxel_mm: float) -> VoxelGroups:
+        """Group the ``include``-d rows of ``points`` (N, 3) into voxels of ``voxel_mm``."""
+        index = np.flatnonzero(include)
+        # cells start at 1 and the span has a free layer on each side, so that the keys of the
+        # 26 neighbours of any cell are distinct and never wrap around (see neighbourhood_counts)
+        cells = np.floor((points[index] - points[index].min(axis=0)) / voxel_mm).astype(np.int64) + 1
+        span = cells.max(axis=0) + 2
+        key = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+        keys, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        sums = np.column_stack([np.bincount(inverse, weights=points[index, k], minlength=counts.size)
+                                for k in range(3)])
+        group = np.full(len(points), -1, dtype=np.int64)
+        group[index] = inverse
+        return cls(sums / counts[:, None], group, keys, counts, span)
+
+    def neighbourhood_counts(self) -> np.ndarray:
+        """(M,) int64: points in each voxel and its 26 neighbours (a 3-voxel cube around it)."""
+        total = np.zeros(self.keys.size, dtype=np.int64)
+        sy, sz = int(self.span[1]), int(self.span[2])
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dz in (-1, 0, 1):
+                    wanted = self.keys + (dx * sy + dy) * sz + dz
+                    at = np.minimum(np.searchsorted(self.keys, wanted), self.keys.size - 1)
+                    total += np.where(self.keys[at] == wanted, self.counts[at], 0)
+        return total
+
+    def expand(self, voxel_mask: np.ndarray) -> np.ndarray:
+        """(N,) bool per point from an (M,) bool per voxel (False for points left out)."""
+        return np.where(self.group >= 0, voxel_mask[np.maximum(self.group, 0)], False)
+
+
+def neighbourhood_scale_mm(points_mm: np.ndarray, *, neighbour: int = 8, sample: int = 2000, rng: int = 0) -> float:
+    """Median distance (mm) of a sample of the points to their ``neighbour``-th nearest neighbour.
+
+    Unlike the nearest-neighbour spacing it does not shrink where several overlapping views put
+    points close together, so it suits voxel and cluster sizes.
+    """
+    from scipy.spatial import cKDTree
+
+    points = points_mm[np.isfinite(points_mm).all(axis=1)]
+    if len(points) <= neighbour:
+        raise InputError(f"need more than {neighbour} points to estimate the point spacing, got {len(points)}")
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+    gen = np.random.default_rng(rng)
+    probe = points[gen.choice(len(points), size=min(sample, len(points)), replace=False)]
+    distance, _ = tree.query(probe, k=neighbour + 1)
+    return float(np.median(distance[:, neighbour]))
 
 
 def estimate_spacing_mm(points_mm: np.ndarray, *, sample: int = 2000, rng: int = 0) -> float:
