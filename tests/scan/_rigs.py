@@ -49,3 +49,11 @@ def sphere_rig(distortion: bool = False, diameter_mm: float = 60.0) -> Rig:
     return Rig(camera, projector, prepare_capture(scene, camera, projector, supersample=3), scene)
 
 
+
+
+def truth_calibration(rig: Rig):  # type: ignore[no-untyped-def]
+    """The rig's exact calibration."""
+    from asbuilt.scan.structured_light.triangulate import ProCamCalibration
+
+    return ProCamCalibration(rig.camera.intrinsics, rig.projector.intrinsics, rig.projector_from_camera,
+                             {"camera": 0.0, "projector": 0.0, "stereo": 0.0})

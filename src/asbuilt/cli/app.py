@@ -52,6 +52,10 @@ app.command("inspect")(inspect_command)
 app.command("synth")(synth_command)
 app.command("demo")(demo_command)
 
+from asbuilt.cli.sl import sl_app  # noqa: E402  (structured light: patterns, capture, calibrate, reconstruct)
+
+app.add_typer(sl_app, name="sl")
+
 
 def _show_warning(message: Warning | str, category: type[Warning], *args: object, **kwargs: object) -> None:
     """asbuilt's warnings go to the console; third-party ones only with ``-v``."""

@@ -1,0 +1,97 @@
+"""``asbuilt sl ...``: structured-light scanning with a camera and a projector.
+
+    asbuilt sl patterns --projector 1280x800 --kind graycode+phase --out patterns/
+    asbuilt sl capture --camera 0 --patterns patterns/ --out capture/
+    asbuilt sl calibrate board_view_1/ board_view_2/ ... --board checker:9x6:25 --out calib.json
+    asbuilt sl reconstruct capture/ --calibration calib.json --out scan/
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from asbuilt.cli import _console
+from asbuilt.errors import InputError
+
+sl_app = typer.Typer(name="sl", help="Structured-light scanning: patterns, capture, calibration, reconstruction.",
+                     no_args_is_help=True, add_completion=False)
+
+
+def _parse_size(text: str, option: str) -> tuple[int, int]:
+    parts = text.lower().replace(" ", "").split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise InputError(f"{option} {text!r}: expected WIDTHxHEIGHT, e.g. 1280x800") from None
+    if w < 8 or h < 8:
+        raise InputError(f"{option} {text!r}: at least 8x8 pixels")
+    return w, h
+
+
+@sl_app.command("patterns")
+def patterns_command(
+    projector: Annotated[str, typer.Option("--projector", help="Projector resolution WIDTHxHEIGHT.")],
+    kind: Annotated[str, typer.Option("--kind", help="graycode, graycode+phase or grid.")] = "graycode+phase",
+    axes: Annotated[str, typer.Option("--axes", help="xy (calibration, ray-ray), x (columns) or y.")] = "xy",
+    steps: Annotated[int, typer.Option("--steps", help="Phase shifts per sinusoid.")] = 8,
+    period: Annotated[list[float] | None, typer.Option("--period", help="Sinusoid period in projector px "
+                                                        "(repeat for several).")] = None,
+    grid: Annotated[int | None, typer.Option("--grid", help="Grid square size in projector px.")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Folder for the PNGs and patterns.json.")] = Path("patterns"),
+) -> None:
+    """Write full-screen pattern images and their manifest (patterns.json)."""
+    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.pipelines.sl import write_patterns
+    from asbuilt.scan.structured_light.patterns import make_patterns
+
+    w, h = _parse_size(projector, "--projector")
+    seq = make_patterns(kind, w, h, axes=axes, phase_steps=steps, phase_periods_px=tuple(period or (16.0,)),
+                        grid_px=grid)
+    with staged_output_dir(out) as staging:
+        files = write_patterns(staging, seq)
+    _console.info(f"{len(files) - 1} {kind} patterns for a {w}x{h} projector in {Path(out).resolve()}")
+
+
+@sl_app.command("reconstruct")
+def reconstruct_command(
+    capture: Annotated[Path, typer.Argument(help="Capture folder (images named as its patterns.json says).")],
+    calibration: Annotated[Path, typer.Option("--calibration", help="calib.json from `asbuilt sl calibrate`.")],
+    out: Annotated[Path, typer.Option("--out", help="Run folder (replaced when the run succeeds).")] = Path("scan"),
+    patterns: Annotated[Path | None, typer.Option("--patterns", help="patterns.json, when the capture folder "
+                                                   "has none.")] = None,
+    watertight: Annotated[bool, typer.Option("--watertight", help="Also a watertight Poisson mesh.")] = False,
+    poisson_depth: Annotated[int, typer.Option("--poisson-depth", help="Octree depth of Poisson.")] = 9,
+    no_filter: Annotated[bool, typer.Option("--no-filter", help="Keep outliers.")] = False,
+    min_contrast: Annotated[float, typer.Option("--min-contrast", help="white - black below this fraction of "
+                                                 "full scale is shadow.")] = 0.04,
+    min_modulation: Annotated[float, typer.Option("--min-modulation", help="Smallest relative phase "
+                                                   "modulation.")] = 0.25,
+    json_output: Annotated[bool, typer.Option("--json", help="Print reconstruction.json on stdout.")] = False,
+) -> None:
+    """Decode a capture, triangulate, filter and mesh it: cloud.ply, mesh.ply/.stl, depth.png, reconstruction.json."""
+    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.pipelines.sl import reconstruct_folder, write_reconstruction
+    from asbuilt.scan.structured_light.decode import DecodeOptions
+
+    _console.set_json_mode(json_output)
+    options = DecodeOptions(min_contrast=min_contrast, min_modulation=min_modulation)
+    with _console.progress("reconstructing") as progress:
+        result = reconstruct_folder(capture, calibration, patterns=patterns, decode_options=options,
+                                    filter_outliers=not no_filter, watertight=watertight,
+                                    poisson_depth=poisson_depth, progress=progress)
+    with staged_output_dir(out) as staging:
+        write_reconstruction(staging, result)
+    report = result.report
+    for warning in report.warnings:
+        _console.warn(warning)
+    if json_output:
+        _console.out((Path(out) / "reconstruction.json").read_text())
+    else:
+        c = report.counts
+        _console.info(f"{c['points']} points ({100 * report.coverage:.1f} % of the pixels), "
+                      f"{report.mesh['faces']} triangles, {report.triangulation['method']}; "
+                      f"{sum(report.timings_s.values()):.2f} s")
+        _console.info(f"output: {Path(out).resolve()}")

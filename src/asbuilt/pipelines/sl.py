@@ -1,0 +1,348 @@
+"""Structured-light jobs: write patterns, reconstruct a capture folder, calibrate a camera–projector pair.
+
+Reconstruction: read the capture (checked against its manifest) -> decode (masks, unwrapping) ->
+triangulate (camera frame) -> outlier filtering (grid neighbours, then Open3D's statistical filter)
+-> grid mesh (shortest diagonal, edge limit) and optionally a watertight Poisson mesh -> the run
+folder (:func:`write_reconstruction`): ``cloud.ply``, ``mesh.ply``, ``mesh.stl``, ``depth.png``,
+``validity.png``, ``reconstruction.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+import warnings as warnings_module
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from asbuilt.errors import AsbuiltWarning, InputError, ReconstructionError
+from asbuilt.geometry import Mesh, PointCloud
+from asbuilt.scan.structured_light.capture import MANIFEST, Capture, load_capture
+from asbuilt.scan.structured_light.decode import Decoded, DecodeOptions, decode_capture
+from asbuilt.scan.structured_light.mesh import grid_mesh, poisson_mesh
+from asbuilt.scan.structured_light.patterns import PatternSequence
+from asbuilt.scan.structured_light.triangulate import (
+    ProCamCalibration,
+    grid_outlier_mask,
+    triangulate,
+)
+
+__all__ = [
+    "RECONSTRUCTION_SCHEMA",
+    "ReconstructionModel",
+    "SlReconstruction",
+    "read_calibration",
+    "reconstruct",
+    "reconstruct_folder",
+    "write_calibration",
+    "write_patterns",
+    "write_reconstruction",
+]
+
+log = logging.getLogger(__name__)
+
+RECONSTRUCTION_SCHEMA = "asbuilt.sl.reconstruction/1"
+_STEPS = ("reading", "decoding", "triangulation", "filtering", "meshing")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+
+class ReconstructionModel(_Strict):
+    """``reconstruction.json``: the result of ``asbuilt sl reconstruct``."""
+
+    schema_: Literal["asbuilt.sl.reconstruction/1"] = Field("asbuilt.sl.reconstruction/1", alias="schema")
+    frame: str = Field(description="frame of the points: 'camera' (OpenCV axes, mm)")
+    counts: dict[str, int] = Field(description="pixels, decoded, triangulated, points (after filtering), removed")
+    coverage: float = Field(description="points / camera pixels, 0-1")
+    decode: dict[str, Any] = Field(description="mask counts, decoding method per axis, thresholds")
+    triangulation: dict[str, Any]
+    mesh: dict[str, Any]
+    depth_image: dict[str, Any] = Field(description="depth.png: uint16, depth_mm = value * scale_mm, 0 = none")
+    calibration: dict[str, Any]
+    timings_s: dict[str, float]
+    files: list[str]
+    warnings: list[str]
+    provenance: dict[str, Any]
+
+    def to_json(self) -> str:
+        return self.model_dump_json(by_alias=True, indent=2)
+
+
+@dataclass(frozen=True, slots=True)
+class SlReconstruction:
+    """Everything a reconstruction produced, before it is written.
+
+    Attributes
+    ----------
+    report : ReconstructionModel
+    cloud : PointCloud
+        Kept points (camera frame), row-major pixel order; fields ``pixel_x``, ``pixel_y``,
+        ``modulation``, ``ray_gap_mm``; colours from the white frame.
+    mesh : Mesh
+        Grid mesh over the kept points (vertex i = cloud point i).
+    watertight : Mesh or None
+        Poisson surface when asked for.
+    depth_mm : (H, W) float64
+        NaN where no point.
+    valid : (H, W) bool
+        Pixels with a kept point.
+    decoded : Decoded
+    """
+
+    report: ReconstructionModel
+    cloud: PointCloud
+    mesh: Mesh
+    watertight: Mesh | None
+    depth_mm: np.ndarray
+    valid: np.ndarray
+    decoded: Decoded
+
+
+def read_calibration(path: str | Path) -> ProCamCalibration:
+    """Read ``calib.json`` (:class:`InputError` naming the file when it is missing or malformed)."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise InputError(f"calibration {p} does not exist", hint="run `asbuilt sl calibrate` first") from None
+    except (OSError, ValueError) as exc:
+        raise InputError(f"calibration {p}: cannot read JSON ({exc})") from None
+    return ProCamCalibration.from_dict(data, where=str(p))
+
+
+def write_calibration(path: str | Path, calibration: ProCamCalibration) -> None:
+    """Write ``calib.json`` atomically."""
+    from asbuilt.io import atomic_write_text
+
+    atomic_write_text(Path(path), json.dumps(calibration.to_dict(), indent=2, allow_nan=False) + "\n")
+
+
+def write_patterns(outdir: Path, sequence: PatternSequence) -> list[str]:
+    """Write the pattern PNGs and ``patterns.json`` into ``outdir``; returns the file names."""
+    from asbuilt.io import atomic_write_text, write_image
+
+    files = []
+    for i, entry in enumerate(sequence.entries):
+        write_image(outdir / entry.pattern, sequence.image(i))
+        files.append(entry.pattern)
+    atomic_write_text(outdir / MANIFEST, json.dumps(sequence.to_manifest(), indent=2) + "\n")
+    return [*files, MANIFEST]
+
+
+def _colors(capture: Capture, decoded: Decoded) -> np.ndarray:
+    """(H, W, 3) uint8 RGB of the white frame."""
+    if capture.color is not None:
+        return np.ascontiguousarray(capture.color[..., ::-1])
+    grey = np.clip(np.rint(decoded.white * 255.0), 0, 255).astype(np.uint8)
+    return np.repeat(grey[..., None], 3, axis=2)
+
+
+def reconstruct(
+    capture: Capture,
+    calibration: ProCamCalibration,
+    *,
+    decode_options: DecodeOptions | None = None,
+    filter_outliers: bool = True,
+    watertight: bool = False,
+    poisson_depth: int = 9,
+    max_edge_factor: float = 6.0,
+    progress: Callable[[int, int], None] | None = None,
+    inputs: dict[str, Path] | None = None,
+    extra_options: dict[str, Any] | None = None,
+    where: str = "capture",
+) -> SlReconstruction:
+    """Decode, triangulate, filter and mesh one capture.
+
+    Parameters
+    ----------
+    capture : Capture
+    calibration : ProCamCalibration
+        Must match the capture's camera and projector sizes.
+    decode_options : DecodeOptions, optional
+    filter_outliers : bool
+        Drop grid-isolated points, then Open3D statistical outliers (20 neighbours, 3 sigma).
+    watertight : bool
+        Also build a Poisson surface of ``poisson_depth``.
+    max_edge_factor : float
+        Grid mesh and neighbour filter: longest edge in pixel footprints.
+    inputs : dict, optional
+        Files read (role -> path) for the provenance.
+    where : str
+        Name of the capture in error messages (its folder).
+    """
+    from asbuilt.report.provenance import provenance
+    from asbuilt.segment import statistical_outlier_mask
+
+    start = time.perf_counter()
+    timings: dict[str, float] = {}
+    t = start
+
+    def step(name: str) -> None:
+        nonlocal t
+        now = time.perf_counter()
+        timings[name] = round(now - t, 4)
+        t = now
+        if progress is not None:
+            progress(_STEPS.index(name) + 1, len(_STEPS))
+
+    calibration.check_sizes(capture.camera_size, capture.sequence.size, where=where)
+    warnings: list[str] = []
+    opt = decode_options or DecodeOptions()
+    with warnings_module.catch_warnings(record=True) as caught:
+        warnings_module.simplefilter("always", AsbuiltWarning)
+        decoded = decode_capture(capture, opt)
+    warnings += [str(w.message) for w in caught if issubclass(w.category, AsbuiltWarning)]
+    step("decoding")
+    tri = triangulate(decoded, calibration)
+    step("triangulation")
+    focal = float(calibration.camera.K[0, 0])
+    keep = tri.valid.copy()
+    removed_grid = removed_stat = 0
+    if filter_outliers and keep.any():
+        grid_keep = grid_outlier_mask(tri.points_mm, keep, focal_px=focal, max_edge_factor=max_edge_factor)
+        removed_grid = int(keep.sum() - grid_keep.sum())
+        keep = grid_keep
+        rows, cols = np.nonzero(keep)
+        if rows.size > 20:
+            stat = statistical_outlier_mask(tri.points_mm[rows, cols], neighbors=20, std_ratio=3.0)
+            removed_stat = int((~stat).sum())
+            keep[rows[~stat], cols[~stat]] = False
+    step("filtering")
+    if keep.sum() < 3:
+        raise ReconstructionError(
+            f"only {int(keep.sum())} points survived triangulation and filtering "
+            f"({decoded.counts()['valid']} pixels decoded)",
+            hint="check that the calibration belongs to this rig and the part is in the projector's light")
+    points = np.where(keep[..., None], tri.points_mm, np.nan)
+    colors = _colors(capture, decoded)
+    mesh, _index = grid_mesh(points, keep, focal_px=focal, max_edge_factor=max_edge_factor, colors=colors)
+    rows, cols = np.nonzero(keep)
+    fields = {"pixel_x": cols.astype(np.float64), "pixel_y": rows.astype(np.float64),
+              "modulation": np.asarray(decoded.modulation[rows, cols], dtype=np.float64),
+              "ray_gap_mm": tri.ray_gap_mm[rows, cols]}
+    cloud = PointCloud(tri.points_mm[rows, cols], colors=colors[rows, cols], fields=fields)
+    water = None
+    if watertight:
+        water = poisson_mesh(cloud.points_mm, depth=poisson_depth)
+    step("meshing")
+
+    counts = decoded.counts()
+    n_pixels = counts["pixels"]
+    n_points = int(keep.sum())
+    if n_points < 0.05 * n_pixels:
+        warnings.append(f"only {100 * n_points / n_pixels:.1f} % of the camera pixels gave a point: check the "
+                        "exposure, the projector's focus and that the part fills the view")
+    if counts["saturated"] > 0.01 * n_pixels:
+        warnings.append(f"{100 * counts['saturated'] / n_pixels:.1f} % of the pixels are saturated in the white "
+                        "frame and were dropped: lower the exposure")
+    for name, rms in calibration.rms_px.items():
+        if rms > 1.0:
+            warnings.append(f"the calibration's {name} reprojection RMS is {rms:.2f} px (> 1 px): expect "
+                            "millimetre-level errors")
+    depth = np.where(keep, tri.depth_mm, np.nan)
+    max_depth = float(np.nanmax(depth))
+    scale = 10.0 ** math.ceil(math.log10(max(max_depth, 1e-9) / 65000.0))
+    scale = max(scale, 0.001)
+    gaps = tri.ray_gap_mm[keep]
+    options = {"decode": opt.to_dict(), "filter_outliers": filter_outliers, "watertight": watertight,
+               "poisson_depth": poisson_depth, "max_edge_factor": max_edge_factor, **(extra_options or {})}
+    report = ReconstructionModel.model_validate(dict(
+        frame="camera",
+        counts={"pixels": n_pixels, "decoded": counts["valid"], "triangulated": int(tri.valid.sum()),
+                "points": n_points, "removed_grid_outliers": removed_grid,
+                "removed_statistical_outliers": removed_stat},
+        coverage=n_points / n_pixels,
+        decode={"masks": counts, "method": decoded.method, "options": opt.to_dict(),
+                "projector_size": list(decoded.projector_size), "camera_size": list(capture.camera_size),
+                "images": len(capture.images)},
+        triangulation={"method": tri.method,
+                       "median_ray_gap_mm": float(np.nanmedian(gaps)) if np.isfinite(gaps).any() else None,
+                       "depth_range_mm": [float(np.nanmin(depth)), max_depth]},
+        mesh={"kind": "grid (shortest diagonal)", "vertices": len(mesh.vertices_mm), "faces": len(mesh.faces),
+              "max_edge_factor": max_edge_factor,
+              "watertight": None if water is None else {"kind": "poisson", "depth": poisson_depth,
+                                                        "vertices": len(water.vertices_mm),
+                                                        "faces": len(water.faces)}},
+        depth_image={"file": "depth.png", "scale_mm": scale, "invalid_value": 0},
+        calibration={"rms_px": dict(calibration.rms_px), "baseline_mm": calibration.baseline_mm,
+                     "camera_size": list(calibration.camera.size),
+                     "projector_size": list(calibration.projector.size)},
+        timings_s=timings,
+        files=[],
+        warnings=warnings,
+        provenance=provenance(inputs=inputs or {}, options=options, seconds=time.perf_counter() - start,
+                              timings=timings),
+    ))
+    return SlReconstruction(report, cloud, mesh, water, depth, keep, decoded)
+
+
+def reconstruct_folder(
+    capture_dir: str | Path,
+    calibration_path: str | Path,
+    *,
+    patterns: str | Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    **options: Any,
+) -> SlReconstruction:
+    """:func:`reconstruct` of a capture folder with a ``calib.json`` (see :func:`load_capture`)."""
+    from asbuilt.scan.structured_light.capture import read_manifest
+
+    t = time.perf_counter()
+    calibration = read_calibration(calibration_path)
+    sequence = read_manifest(patterns) if patterns is not None else None
+    capture = load_capture(capture_dir, sequence)
+    if progress is not None:
+        progress(1, len(_STEPS))
+    inputs: dict[str, Path] = {"calibration": Path(calibration_path)}
+    manifest = Path(patterns) if patterns is not None else Path(capture_dir) / MANIFEST
+    if manifest.is_dir():
+        manifest = manifest / MANIFEST
+    inputs["patterns"] = manifest
+    for entry in capture.sequence.entries:
+        inputs[f"capture/{entry.capture}"] = Path(capture_dir) / entry.capture
+    result = reconstruct(capture, calibration, progress=progress, inputs=inputs, where=str(capture_dir), **options)
+    timings = {"reading": round(time.perf_counter() - t - sum(result.report.timings_s.values()), 4),
+               **result.report.timings_s}
+    report = result.report.model_copy(update={"timings_s": timings})
+    return SlReconstruction(report, result.cloud, result.mesh, result.watertight, result.depth_mm, result.valid,
+                            result.decoded)
+
+
+def write_reconstruction(outdir: Path, result: SlReconstruction, *, stl: bool = True) -> list[str]:
+    """Write the run folder; returns the file names written (also listed in ``reconstruction.json``)."""
+    from asbuilt.io import atomic_write_text, write_image, write_mesh, write_point_cloud
+
+    files = ["cloud.ply", "mesh.ply"]
+    write_point_cloud(outdir / "cloud.ply", result.cloud)
+    write_mesh(outdir / "mesh.ply", result.mesh)
+    if stl and len(result.mesh.faces):
+        write_mesh(outdir / "mesh.stl", result.mesh)
+        files.append("mesh.stl")
+    if result.watertight is not None:
+        write_mesh(outdir / "watertight.ply", result.watertight)
+        files.append("watertight.ply")
+    scale = float(result.report.depth_image["scale_mm"])
+    depth = np.where(result.valid, np.rint(np.nan_to_num(result.depth_mm) / scale), 0)
+    write_image(outdir / "depth.png", np.clip(depth, 0, 65535).astype(np.uint16))
+    write_image(outdir / "validity.png", result.valid)
+    files += ["depth.png", "validity.png", "reconstruction.json"]
+    report = result.report.model_copy(update={"files": files})
+    atomic_write_text(outdir / "reconstruction.json", report.to_json() + "\n")
+    return files
+
+
+def load_captures(folders: Sequence[str | Path], patterns: str | Path | None = None) -> list[Capture]:
+    """Read several capture folders (calibration views)."""
+    from asbuilt.scan.structured_light.capture import read_manifest
+
+    sequence = read_manifest(patterns) if patterns is not None else None
+    return [load_capture(f, sequence) for f in folders]
