@@ -11,32 +11,33 @@ from asbuilt.cli import _console
 
 
 def demo_command(
-    out: Annotated[Path, typer.Option("--out", help="Folder for the demo page (replaced on success).")] = Path(
+    out: Annotated[Path, typer.Option("--out", help="Folder for the demo (replaced on success).")] = Path(
         "asbuilt-demo"
     ),
-    seed: Annotated[int, typer.Option("--seed", help="Scene seed.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the scan and the rendered scene.")] = 0,
     json_output: Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")] = False,
 ) -> None:
-    """Render a sample part with its ground truth and write an HTML page about it."""
+    """Make a STEP part, scan it synthetically with known defects, inspect it against its CAD, write the report."""
     from asbuilt.io.rundir import staged_output_dir
     from asbuilt.pipelines.demo import run_demo
 
     _console.set_json_mode(json_output)
-    with _console.progress("rendering the sample scene") as progress, staged_output_dir(out) as staging:
+    with _console.progress("scanning and inspecting the demo part") as progress, staged_output_dir(out) as staging:
         result = run_demo(staging, seed=seed, progress=progress)
-    page = Path(out).resolve() / result.page.name
+    folder = Path(out).resolve()
     if json_output:
         _console.emit_json({
-            "page": str(page), "seed": seed, "corners_detected": result.corners_detected,
-            "median_corner_error_px": result.median_corner_error_px,
-            "max_corner_error_px": result.max_corner_error_px, "seconds": round(result.seconds, 3),
+            "page": str(folder / result.page.name), "report": str(folder / "report.html"), "seed": seed,
+            "verdict": result.verdict, "defects": result.defects, "pose_error_mm": result.pose_error_mm,
+            "deviation_error_p99_mm": result.deviation_error_p99_mm,
+            "corners_detected": result.corners_detected, "median_corner_error_px": result.median_corner_error_px,
+            "seconds": round(result.seconds, 3),
         })
-    else:
-        _console.info(f"demo page: {page}")
-        if result.corners_detected:
-            _console.info(
-                f"truth check: {result.corners_detected} ArUco corners detected, median "
-                f"{result.median_corner_error_px:.3f} px from their true projections"
-            )
-        else:
-            _console.warn("no ArUco corner was detected in the rendered photo")
+        return
+    for defect in result.defects:
+        _console.info(f"{defect['kind']}: true {defect['true_mm']:+.3f} mm, measured {defect['measured_mm']:+.3f} mm")
+    _console.info(f"pose error {result.pose_error_mm:.4f} mm; deviation error p99 "
+                  f"{result.deviation_error_p99_mm:.4f} mm; verdict {result.verdict} "
+                  "(the defects exceed the demo's tolerance on purpose)")
+    _console.info(f"demo page: {folder / result.page.name}")
+    _console.info(f"inspection report: {folder / 'report.html'}")

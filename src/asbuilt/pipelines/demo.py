@@ -1,8 +1,15 @@
-"""The demo job: render a sample part with ``asbuilt.synth`` and write an HTML page showing it with its truth.
+"""The demo job: a STEP part, scanned synthetically with known defects, inspected against its CAD.
 
-The page shows the photo, the truth drawn over it (the part's outline and holes and the ArUco
-corners, projected through the true camera), the true depth and object-id maps, and a check that
-OpenCV's ArUco detector finds the markers where the truth says they are.
+``run_demo`` writes a run folder:
+
+- ``index.html``: what the demo did, the known defects against what the inspection measured, the
+  pose error against the true pose, and links;
+- the inspection's own outputs (``report.html``, ``inspection.json``, ``deviations.ply``, ...), as
+  ``asbuilt inspect inputs/scan.ply --cad inputs/part.step --tolerance 0.1`` writes them;
+- ``inputs/``: the nominal ``part.step``, the synthetic ``scan.ply`` (with ``label`` and
+  ``true_deviation`` per point) and ``truth.json``;
+- ``renderer/index.html``: a rendered photo of a plate on an ArUco mat with its truth re-projected,
+  and OpenCV's ArUco detector checked against it (the renderers' own check).
 """
 
 from __future__ import annotations
@@ -27,13 +34,39 @@ _CORNER_NAMES = ("top-left", "top-right", "bottom-right", "bottom-left")
 
 @dataclass(frozen=True, slots=True)
 class DemoResult:
-    """What the demo wrote: the page, and the truth check's numbers (pixels)."""
+    """What the demo wrote and measured.
+
+    Attributes
+    ----------
+    page : Path
+        The landing page (``index.html``).
+    verdict : str or None
+        The inspection's verdict against the demo's tolerance.
+    defects : list of dict
+        Per known defect: ``kind``, ``true_mm``, ``measured_mm`` (signed peak deviation near its centre).
+    pose_error_mm : float
+        Largest displacement of a scan point between the found and the true pose (mm).
+    deviation_error_p99_mm : float
+        99th percentile of |measured - true| deviation over the part points kept (mm).
+    corners_detected : int
+        ArUco corners found in the renderer-check photo.
+    median_corner_error_px : float or None
+    seconds : float
+    """
 
     page: Path
+    verdict: str | None
+    defects: list[dict[str, Any]]
+    pose_error_mm: float
+    deviation_error_p99_mm: float
     corners_detected: int
     median_corner_error_px: float | None
-    max_corner_error_px: float | None
     seconds: float
+
+
+#: the demo's nominal part: a 80 x 50 x 20 mm block with a 16 mm bore and an 8 mm hole (build123d)
+DEMO_TOLERANCE_MM = 0.1
+DEMO_NOISE_MM = 0.01
 
 
 def _outline_points(primitives: list[dict[str, Any]], *, step_mm: float = 0.5) -> np.ndarray:
@@ -164,27 +197,111 @@ def _part_summary(truth: dict[str, Any]) -> dict[str, Any]:
     return {"name": obj["name"], "cards": cards, "holes": dims.get("holes", [])}
 
 
-def run_demo(outdir: Path, *, seed: int = 0, size: tuple[int, int] = (1280, 960),
-             progress: Callable[[int, int], None] | None = None) -> DemoResult:
-    """Render the sample scene into ``outdir/data`` and write ``outdir/index.html``.
+def _demo_part(folder: Path) -> tuple[Path, list[Any]]:
+    """Write the nominal ``part.step``; return its path and the known defects (CAD frame)."""
+    from build123d import Box, Cylinder, Pos
+
+    from asbuilt.io import write_step
+    from asbuilt.synth.scan import Bump
+
+    solid = Pos(0, 0, 10) * (Box(80, 50, 20) - Pos(20, 0, 0) * Cylinder(8, 20) - Pos(-25, 12, 0) * Cylinder(4, 20))
+    step = folder / "part.step"
+    write_step(step, solid)
+    defects = [Bump((-12.0, -10.0, 20.0), 5.0, 0.25),  # excess material on the top face
+               Bump((0.0, -25.0, 9.0), 4.0, -0.2)]  # a dent in the front face
+    return step, defects
+
+
+def _peak_near(points_mm: np.ndarray, values: np.ndarray, centre: Any, radius_mm: float, sign: float) -> float:
+    """Signed peak (max for sign > 0, min otherwise) of finite ``values`` within ``radius_mm`` of ``centre``."""
+    near = (np.linalg.norm(points_mm - np.asarray(centre), axis=1) <= radius_mm) & np.isfinite(values)
+    if not near.any():
+        return float("nan")
+    return float(values[near].max() if sign > 0 else values[near].min())
+
+
+def run_demo(outdir: Path, *, seed: int = 0, progress: Callable[[int, int], None] | None = None) -> DemoResult:
+    """Run the demo into ``outdir`` (an existing, empty folder; the CLI passes a staging folder).
 
     Parameters
     ----------
     outdir : Path
-        An existing, empty folder (the CLI passes a staging folder).
     seed : int
-        Scene seed.
-    size : (width, height)
-        Photo size in pixels.
+        Seed of the scan (scanner pose, noise, outliers) and of the renderer-check scene.
+    progress : callable, optional
+        ``progress(done, total)`` over the demo's steps.
     """
+    import json
     import time
 
+    from asbuilt.compare import Tolerance
+    from asbuilt.io import atomic_write_text, read_cad, write_point_cloud
+    from asbuilt.pipelines.inspect import inspect_scan, write_inspection
+    from asbuilt.report import render_page
+    from asbuilt.synth.scan import LABEL_PART, scan_cad
+
+    start = time.perf_counter()
+    steps = 4
+
+    def tick(done: int) -> None:
+        if progress is not None:
+            progress(done, steps)
+
+    inputs = outdir / "inputs"
+    inputs.mkdir()
+    step, defects = _demo_part(inputs)
+    # the scan is cast on a tessellation 20x finer than the inspection's, so that its points lie on
+    # the true surface to 0.5 µm and the truth is the designed defects
+    fine = read_cad(step, chordal_tolerance_mm=0.0005).mesh
+    scan = scan_cad(fine, bumps=defects, noise_mm=DEMO_NOISE_MM, spacing_mm=0.35, views=4, outlier_fraction=0.02,
+                    clutter=True, rng=seed)
+    write_point_cloud(inputs / "scan.ply", scan.cloud())
+    atomic_write_text(inputs / "truth.json", json.dumps(scan.truth(), indent=1) + "\n")
+    tick(1)
+
+    inspection = inspect_scan(inputs / "scan.ply", step, tolerance=Tolerance.symmetric(DEMO_TOLERANCE_MM), rng=seed)
+    write_inspection(outdir, inspection)
+    tick(2)
+
+    report = inspection.report
+    found = Rigid3.from_matrix(report.alignment.scan_to_cad)
+    pose_error = float(np.linalg.norm(found.apply(scan.points_mm) - scan.cad_from_scan.apply(scan.points_mm),
+                                      axis=1).max())
+    part = (scan.label == LABEL_PART) & ~scan.near_edge & np.isfinite(inspection.deviation_mm)
+    error = np.abs(inspection.deviation_mm[part] - scan.true_deviation_mm[part])
+    true_cad = scan.cad_from_scan.apply(scan.points_mm)
+    rows = []
+    for bump in defects:
+        sign = 1.0 if bump.height_mm > 0 else -1.0
+        rows.append({
+            "kind": "bump" if sign > 0 else "dent", "center_mm": list(bump.center_mm), "radius_mm": bump.radius_mm,
+            "true_mm": bump.height_mm,
+            "measured_mm": _peak_near(true_cad, inspection.deviation_mm, bump.center_mm, bump.radius_mm / 3.0, sign),
+        })
+    renderer = _renderer_page(outdir / "renderer", seed=seed)
+    tick(3)
+
+    page = render_page(
+        "demo.html",
+        version=__version__,
+        generated=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        seed=seed, r=report, defects=rows, pose_error_mm=pose_error,
+        deviation_error_p99_mm=float(np.percentile(error, 99)), counts=scan.truth()["counts"],
+        noise_mm=DEMO_NOISE_MM, tolerance_mm=DEMO_TOLERANCE_MM, renderer=renderer,
+    )
+    atomic_write_text(outdir / "index.html", page)
+    tick(4)
+    return DemoResult(outdir / "index.html", report.verdict, rows, pose_error, float(np.percentile(error, 99)),
+                      renderer["count"], renderer["median_px"], time.perf_counter() - start)
+
+
+def _renderer_page(outdir: Path, *, seed: int, size: tuple[int, int] = (1280, 960)) -> dict[str, Any]:
+    """Render the ``photo`` dataset into ``outdir/data`` and write ``outdir/index.html``; return the corner check."""
     from asbuilt.io import atomic_write_text, read_image, write_image
     from asbuilt.report import render_page
     from asbuilt.synth import read_truth, write_dataset
 
-    start = time.perf_counter()
-    summary = write_dataset("photo", outdir / "data", seed=seed, size=size, progress=progress)
+    summary = write_dataset("photo", outdir / "data", seed=seed, size=size)
     truth, arrays = read_truth(outdir / "data")
     frame = truth["frames"][0]
     camera = CameraIntrinsics.from_dict(frame["camera"])
@@ -208,7 +325,7 @@ def run_demo(outdir: Path, *, seed: int = 0, size: tuple[int, int] = (1280, 960)
     eye = cam_from_world.inverse().translation_mm
     optical_axis = cam_from_world.rotation[2]
     page = render_page(
-        "demo.html",
+        "renderer.html",
         version=__version__,
         generated=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         seed=seed,
@@ -221,5 +338,4 @@ def run_demo(outdir: Path, *, seed: int = 0, size: tuple[int, int] = (1280, 960)
         summary=summary,
     )
     atomic_write_text(outdir / "index.html", page)
-    return DemoResult(outdir / "index.html", check["count"], check["median_px"], check["max_px"],
-                      time.perf_counter() - start)
+    return check
