@@ -146,3 +146,32 @@ def test_calibration_mismatch_and_exposure(scanned, tmp_path: Path) -> None:  # 
         reconstruct_folder(bright, calib_path)
     assert run(["-q", "sl", "reconstruct", str(capture), "--calibration", str(tmp_path / "none.json"),
                 "--out", str(out)]) == InputError.exit_code
+
+
+def test_calibrate_command_writes_calib_json(tmp_path: Path) -> None:
+    from asbuilt.errors import DetectionError
+
+    rigs = _rigs()
+    _, _, setups = rigs.board_setups(views=3)
+    seq = make_patterns("graycode+phase", 256, 160, phase_steps=4)
+    folders = []
+    for i, setup in enumerate(setups):
+        folder = tmp_path / f"pose_{i}"
+        folder.mkdir()
+        out = setup.capture(seq.images(), grayscale=True, blur_sigma_px=0.6, noise=SensorNoise(5000.0, 1.0), rng=i)
+        (folder / "patterns.json").write_text(json.dumps(seq.to_manifest()))
+        for entry, image in zip(seq.entries, out.images, strict=True):
+            write_image(folder / entry.capture, image)
+        folders.append(str(folder))
+    calib = tmp_path / "calib.json"
+    assert run(["-q", "sl", "calibrate", *folders, "--board", "checker:7x5:18", "--out", str(calib)]) == 0
+    data = json.loads(calib.read_text())
+    assert data["schema"] == "asbuilt.sl.calibration/1"
+    assert set(data["rms_px"]) == {"camera", "projector", "stereo"} and max(data["rms_px"].values()) < 0.2
+    assert np.asarray(data["projector_from_camera"]).shape == (4, 4)
+    assert data["camera"]["size"] == [320, 240] and data["projector"]["size"] == [256, 160]
+    assert abs(data["baseline_mm"] - 120.0) < 1.0
+    assert data["info"]["provenance"]["inputs"]["patterns/0"]["sha256"]
+    assert run(["-q", "sl", "calibrate", *folders[:2], "--board", "checker:9x7:18", "--out",
+                str(tmp_path / "c2.json")]) == DetectionError.exit_code
+    assert not (tmp_path / "c2.json").exists()

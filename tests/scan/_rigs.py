@@ -57,3 +57,22 @@ def truth_calibration(rig: Rig):  # type: ignore[no-untyped-def]
 
     return ProCamCalibration(rig.camera.intrinsics, rig.projector.intrinsics, rig.projector_from_camera,
                              {"camera": 0.0, "projector": 0.0, "stereo": 0.0})
+
+
+BOARD_POSES_RAD = ((0.35, 0.0, 0.1), (-0.3, 0.25, -0.1), (0.1, -0.4, 0.3), (-0.2, -0.2, -0.35), (0.3, 0.35, 0.0))
+
+
+def board_setups(distortion: bool = False, views: int = 4, supersample: int = 3):  # type: ignore[no-untyped-def]
+    """Ray-cast rigs of a 8x6-square (7x5 inner corners) 18 mm checkerboard on a plate, tilted per view."""
+    from asbuilt.synth import Checkerboard, box
+
+    camera, projector = rig_cameras(distortion=distortion)
+    plate = box(200.0, 160.0, 3.0)
+    board = Checkerboard((8, 6), 18.0, Rigid3(np.eye(3), np.array([0.0, 0.0, 3.0])), parent_id=1)
+    out = []
+    for rv in BOARD_POSES_RAD[:views]:
+        pose = Rigid3.from_rotvec(rv, TARGET_MM - np.array([0.0, 0.0, 10.0]))
+        scene = Scene((SceneObject.from_part(plate, pose, material=Material(np.array([0.5, 0.5, 0.5]))),),
+                      table=None, markers=(board,))
+        out.append(prepare_capture(scene, camera, projector, supersample=supersample))
+    return camera, projector, out

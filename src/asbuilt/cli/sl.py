@@ -95,3 +95,42 @@ def reconstruct_command(
                       f"{report.mesh['faces']} triangles, {report.triangulation['method']}; "
                       f"{sum(report.timings_s.values()):.2f} s")
         _console.info(f"output: {Path(out).resolve()}")
+
+
+@sl_app.command("calibrate")
+def calibrate_command(
+    captures: Annotated[list[Path], typer.Argument(help="Capture folders of the board, one per pose (>= 2).")],
+    board: Annotated[str, typer.Option("--board", help="checker:COLSxROWS:SQUARE_MM (inner corners) or "
+                                       "charuco:COLSxROWS:SQUARE_MM:MARKER_MM[:DICT] (squares).")],
+    out: Annotated[Path, typer.Option("--out", help="calib.json to write.")] = Path("calib.json"),
+    patterns: Annotated[Path | None, typer.Option("--patterns", help="patterns.json, when the folders have "
+                                                   "none.")] = None,
+    window: Annotated[float | None, typer.Option("--window", help="Half-width of the local homography window "
+                                                  "in camera px (default: half a square).")] = None,
+    min_contrast: Annotated[float, typer.Option("--min-contrast", help="white - black below this fraction of "
+                                                 "full scale is shadow.")] = 0.04,
+    json_output: Annotated[bool, typer.Option("--json", help="Print calib.json on stdout.")] = False,
+) -> None:
+    """Calibrate camera and projector from board captures (Moreno-Taubin local homographies): calib.json."""
+    import json
+
+    from asbuilt.pipelines.sl import calibrate_folders, write_calibration
+    from asbuilt.scan.structured_light.decode import DecodeOptions
+
+    _console.set_json_mode(json_output)
+    with _console.progress("calibrating") as progress:
+        result = calibrate_folders(captures, board, patterns=patterns, window_px=window,
+                                   decode_options=DecodeOptions(min_contrast=min_contrast), progress=progress)
+    if Path(out).is_dir():
+        raise InputError(f"--out {out} is a folder", hint="give a file name such as calib.json")
+    write_calibration(out, result)
+    for rms_name, rms in result.rms_px.items():
+        if rms > 1.0:
+            _console.warn(f"{rms_name} reprojection RMS {rms:.2f} px is high: check the board spec and focus")
+    if json_output:
+        _console.out(json.dumps(result.to_dict(), indent=2))
+    else:
+        r = result.rms_px
+        views = len(result.info["views_used"])
+        _console.info(f"RMS camera {r['camera']:.3f} px, projector {r['projector']:.3f} px, "
+                      f"stereo {r['stereo']:.3f} px; baseline {result.baseline_mm:.2f} mm; {views} views -> {out}")

@@ -38,6 +38,7 @@ __all__ = [
     "RECONSTRUCTION_SCHEMA",
     "ReconstructionModel",
     "SlReconstruction",
+    "calibrate_folders",
     "read_calibration",
     "reconstruct",
     "reconstruct_folder",
@@ -346,3 +347,34 @@ def load_captures(folders: Sequence[str | Path], patterns: str | Path | None = N
 
     sequence = read_manifest(patterns) if patterns is not None else None
     return [load_capture(f, sequence) for f in folders]
+
+
+def calibrate_folders(
+    folders: Sequence[str | Path],
+    board: str,
+    *,
+    patterns: str | Path | None = None,
+    decode_options: DecodeOptions | None = None,
+    window_px: float | None = None,
+    fix_k3: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> ProCamCalibration:
+    """Calibrate from capture folders of a board (one per pose); see :func:`calibrate_procam`.
+
+    The result's ``info`` records the inputs (with SHA-256 of each manifest) and the wall time.
+    """
+    from asbuilt.report.provenance import provenance
+    from asbuilt.scan.structured_light.calibrate import BoardSpec, calibrate_procam
+
+    start = time.perf_counter()
+    spec = BoardSpec.parse(board)
+    captures = load_captures(folders, patterns)
+    result = calibrate_procam(captures, spec, decode_options=decode_options, window_px=window_px, fix_k3=fix_k3,
+                              names=[str(f) for f in folders], progress=progress)
+    manifests = {f"patterns/{i}": (Path(patterns) if patterns is not None else Path(f) / MANIFEST)
+                 for i, f in enumerate(folders)}
+    info = dict(result.info)
+    info["provenance"] = provenance(inputs=manifests, options={"board": spec.to_string(), "window_px": window_px,
+                                                               "fix_k3": fix_k3},
+                                    seconds=time.perf_counter() - start)
+    return ProCamCalibration(result.camera, result.projector, result.projector_from_camera, result.rms_px, info)
