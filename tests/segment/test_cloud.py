@@ -73,3 +73,34 @@ def test_crop_box(rng: np.random.Generator) -> None:
 def test_all_nan_scan_is_input_error() -> None:
     with pytest.raises(InputError, match="no valid"):
         clean_scan(np.full((10, 3), np.nan))
+
+
+def test_stray_points_near_a_surface_are_flagged_but_a_smooth_bump_is_not(rng: np.random.Generator) -> None:
+    from asbuilt.segment import stray_point_mask
+
+    xy = rng.uniform(-20.0, 20.0, (20000, 2))
+    z = 0.3 * np.exp(-((np.linalg.norm(xy, axis=1) / 4.0) ** 2)) + rng.normal(0.0, 0.005, len(xy))
+    surface = np.column_stack([xy, z])
+    strays = np.column_stack([rng.uniform(-15.0, 15.0, (40, 2)), rng.choice([-1.0, 1.0], 40) * 0.4])
+    strays = np.vstack([strays, strays + [0.2, 0.0, 0.0]])  # in pairs, each the other's neighbour
+    points = np.vstack([surface, strays])
+    flagged = stray_point_mask(points, np.ones(len(points), dtype=bool))
+    assert flagged[len(surface):].mean() >= 0.95
+    assert flagged[:len(surface)].mean() < 0.004  # all tested here; the pipeline tests unusual ones only
+    nothing = stray_point_mask(points, np.zeros(len(points), dtype=bool))
+    assert not nothing.any()
+
+
+def test_voxel_groups_count_the_neighbourhood() -> None:
+    from asbuilt.segment import VoxelGroups
+
+    grid = np.stack(np.meshgrid(*[np.arange(5.0)] * 3, indexing="ij"), axis=-1).reshape(-1, 3) + 0.5
+    lonely = np.array([[20.5, 20.5, 20.5]])
+    points = np.vstack([grid, lonely])
+    groups = VoxelGroups.of(points, np.ones(len(points), dtype=bool), 1.0)
+    counts = groups.neighbourhood_counts()
+    per_point = counts[groups.group]
+    assert per_point[-1] == 1  # alone in its 3x3x3 block
+    centre = np.flatnonzero((grid == 2.5).all(axis=1))[0]
+    assert per_point[centre] == 27 and per_point[0] == 8  # inside the cube / at its corner
+    np.testing.assert_allclose(groups.centroids[groups.group], points)

@@ -89,6 +89,15 @@ class DeviationResult:
         if self.method not in ("mesh", "exact"):
             raise InvalidValueError(f"DeviationResult.method: expected 'mesh' or 'exact', got {self.method!r}")
 
+    def excluding(self, mask: np.ndarray) -> DeviationResult:
+        """A copy with the rows where ``mask`` (N,) bool is True turned into excluded rows (NaN, -1)."""
+        drop = np.asarray(mask, dtype=bool)
+        return DeviationResult(
+            np.where(drop, np.nan, self.distance_mm), np.where(drop[:, None], np.nan, self.closest_mm),
+            np.where(drop, -1, self.triangle_id), np.where(drop, -1, self.face_id),
+            np.where(drop, -1, self.feature).astype(np.int8), self.refined & ~drop, self.method,
+        )
+
     def __len__(self) -> int:
         return int(self.distance_mm.shape[0])
 

@@ -153,7 +153,7 @@ def inspect_scan(
     from asbuilt.register import align_scan_to_cad
     from asbuilt.report.models import InspectionModel
     from asbuilt.report.provenance import provenance
-    from asbuilt.segment import clean_scan
+    from asbuilt.segment import clean_scan, stray_point_mask
 
     start = time.perf_counter()
     timings: dict[str, float] = {}
@@ -195,7 +195,19 @@ def inspect_scan(
     surface = NominalSurface(nominal, exact=exact)
     query = np.where(keep[:, None], points_cad, np.nan)
     deviation = signed_distances(query, surface)
-    distance = np.array(deviation.distance_mm)
+    # stray points near the surface pass the density test of the clean-up; among the points with
+    # unusual deviations (beyond 4 robust sigmas), those that lie off their neighbours' surface go
+    distance = np.asarray(deviation.distance_mm)
+    centre = float(np.nanmedian(distance))
+    spread = 1.4826 * float(np.nanmedian(np.abs(distance - centre)))
+    with np.errstate(invalid="ignore"):
+        unusual = np.abs(distance - centre) > 4.0 * spread
+    strays = stray_point_mask(query, unusual)
+    if strays.any():
+        keep = keep & ~strays
+        deviation = deviation.excluding(strays)
+        distance = np.asarray(deviation.distance_mm)
+    reasons = {**cleanup.reasons, "stray": int(strays.sum())}
     t = step("deviations", t)
 
     coverage = scan_coverage(query, surface, deviation, rng=gen)
@@ -228,7 +240,7 @@ def inspect_scan(
         faces=[_finite(f) for f in faces],
         coverage={"covered_pct": coverage.covered_pct, "radius_mm": coverage.radius_mm,
                   "cad_to_scan_hausdorff_mm": coverage.cad_to_scan_hausdorff_mm},
-        cleanup={"kept": int(keep.sum()), "input_points": len(scan), "excluded_by": cleanup.reasons,
+        cleanup={"kept": int(keep.sum()), "input_points": len(scan), "excluded_by": reasons,
                  "support_plane": None if cleanup.support_plane is None else {
                      "normal": cleanup.support_plane.normal.tolist(), "offset_mm": cleanup.support_plane.offset_mm}},
         method={"distance": surface.method, "nominal": "exact B-rep" if surface.is_cad else "mesh",

@@ -360,6 +360,13 @@ def align_scan_to_cad(
     mid = full if full.shape[0] <= MID_POINTS else full[gen.choice(full.shape[0], MID_POINTS, replace=False)]
     mids = refine_batch(mid, surface, [coarse[k].cad_from_scan for k in tied], max_iterations=50,
                         tolerance_mm=final_tol, kernel=kernel, start_sigma_mm=tau)
+    # only the poses still tied after converging on the subset go on to the full resolution
+    tau_mid = _tau(mids, diagonal)
+    scored_mid = _score([_with_inlier(m, tau_mid) for m in mids], mid, cad_samples, tau_mid, cover_mm)
+    best_mid = int(np.argmin(scored_mid.score))
+    still = [best_mid] + [j for j in range(len(mids)) if j != best_mid
+                          and scored_mid.score[j] - scored_mid.score[best_mid] < _margin(scored_mid, best_mid, j)]
+    tied, mids = [tied[j] for j in still], [mids[j] for j in still]
     finals = refine_batch(
         full,
         surface,

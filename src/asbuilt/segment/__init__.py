@@ -15,6 +15,7 @@ from asbuilt.segment.cloud import (
     main_cluster_mask,
     neighbourhood_scale_mm,
     statistical_outlier_mask,
+    stray_point_mask,
 )
 
 __all__ = [
@@ -28,4 +29,5 @@ __all__ = [
     "main_cluster_mask",
     "neighbourhood_scale_mm",
     "statistical_outlier_mask",
+    "stray_point_mask",
 ]

@@ -28,6 +28,7 @@ __all__ = [
     "main_cluster_mask",
     "neighbourhood_scale_mm",
     "statistical_outlier_mask",
+    "stray_point_mask",
 ]
 
 log = logging.getLogger(__name__)
@@ -346,6 +347,57 @@ class VoxelGroups:
     def expand(self, voxel_mask: np.ndarray) -> np.ndarray:
         """(N,) bool per point from an (M,) bool per voxel (False for points left out)."""
         return np.where(self.group >= 0, voxel_mask[np.maximum(self.group, 0)], False)
+
+
+def stray_point_mask(
+    points_mm: npt.ArrayLike, candidates: npt.ArrayLike, *, neighbours: int = 12, ratio: float = 8.0
+) -> np.ndarray:
+    """(N,) bool: the ``candidates`` that lie off the surface their neighbours form (stray points).
+
+    For each candidate, a plane is fitted to its ``neighbours`` nearest other points (NaN rows are
+    ignored) and refitted without those more than 3 median residuals off it (so that two strays side
+    by side do not hold each other up); the candidate is stray when its distance to that plane
+    exceeds ``ratio`` times the neighbours' spread about it. Points on a smooth surface (a defect's too) lie on their
+    neighbours' plane to within that spread; points floating near a surface do not. Where the
+    neighbourhood is not flat (an edge, a corner) the spread is large and nothing is flagged.
+
+    Written by hand: the engines' outlier filters (statistical, radius) test density only, and a stray
+    point close to a dense surface has a dense neighbourhood.
+
+    Parameters
+    ----------
+    points_mm : (N, 3) float64
+    candidates : (N,) bool
+        Points to test (e.g. those with unusually large deviations); the others are never flagged.
+    """
+    from scipy.spatial import cKDTree
+
+    points, valid = _finite_rows(points_mm)
+    test = np.flatnonzero(np.asarray(candidates, dtype=bool) & valid)
+    stray = np.zeros(len(points), dtype=bool)
+    pool = np.flatnonzero(valid)
+    if test.size == 0 or pool.size <= neighbours + 1:
+        return stray
+    tree = cKDTree(points[pool], balanced_tree=False, compact_nodes=False)
+    _, index = tree.query(points[test], k=neighbours + 1)
+    around = points[pool[index[:, 1:]]]  # (M, k, 3): the nearest other points (the first is the point itself)
+    weight = np.ones(around.shape[:2])
+    for _ in range(2):  # fit, then refit without the neighbours far off the first plane (other strays)
+        total = weight.sum(axis=1)
+        centre = np.einsum("mk,mki->mi", weight, around) / total[:, None]
+        offsets = around - centre[:, None, :]
+        cov = np.einsum("mk,mki,mkj->mij", weight, offsets, offsets) / total[:, None, None]
+        evals, evecs = np.linalg.eigh(cov)
+        normal = evecs[:, :, 0]
+        residual = np.abs(np.einsum("mki,mi->mk", offsets, normal))
+        weight = (residual <= 3.0 * np.median(residual, axis=1, keepdims=True) + 1e-12).astype(np.float64)
+    # the neighbours' spread about the refitted plane: the larger of their RMS (kept ones) and of a
+    # robust scale over all of them, so that trimming a curved patch does not shrink it
+    rms = np.sqrt(np.maximum(evals[:, 0], 0.0))
+    spread = np.maximum(rms, 1.4826 * np.median(residual, axis=1))
+    distance = np.abs(np.einsum("mi,mi->m", points[test] - centre, normal))
+    stray[test] = distance > ratio * np.maximum(spread, 1e-9)
+    return stray
 
 
 def neighbourhood_scale_mm(points_mm: np.ndarray, *, neighbour: int = 8, sample: int = 2000, rng: int = 0) -> float:
