@@ -65,6 +65,8 @@ def reconstruct_command(
     watertight: Annotated[bool, typer.Option("--watertight", help="Also a watertight Poisson mesh.")] = False,
     poisson_depth: Annotated[int, typer.Option("--poisson-depth", help="Octree depth of Poisson.")] = 9,
     no_filter: Annotated[bool, typer.Option("--no-filter", help="Keep outliers.")] = False,
+    statistical: Annotated[bool, typer.Option("--statistical-filter", help="Also Open3D's statistical outlier "
+                                               "removal (slower).")] = False,
     min_contrast: Annotated[float, typer.Option("--min-contrast", help="white - black below this fraction of "
                                                  "full scale is shadow.")] = 0.04,
     min_modulation: Annotated[float, typer.Option("--min-modulation", help="Smallest relative phase "
@@ -80,7 +82,8 @@ def reconstruct_command(
     options = DecodeOptions(min_contrast=min_contrast, min_modulation=min_modulation)
     with _console.progress("reconstructing") as progress:
         result = reconstruct_folder(capture, calibration, patterns=patterns, decode_options=options,
-                                    filter_outliers=not no_filter, watertight=watertight,
+                                    filter_outliers=not no_filter, statistical_filter=statistical,
+                                    watertight=watertight,
                                     poisson_depth=poisson_depth, progress=progress)
     with staged_output_dir(out) as staging:
         write_reconstruction(staging, result)

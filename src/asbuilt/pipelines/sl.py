@@ -153,6 +153,7 @@ def reconstruct(
     *,
     decode_options: DecodeOptions | None = None,
     filter_outliers: bool = True,
+    statistical_filter: bool = False,
     watertight: bool = False,
     poisson_depth: int = 9,
     max_edge_factor: float = 6.0,
@@ -170,7 +171,11 @@ def reconstruct(
         Must match the capture's camera and projector sizes.
     decode_options : DecodeOptions, optional
     filter_outliers : bool
-        Drop grid-isolated points, then Open3D statistical outliers (20 neighbours, 3 sigma).
+        Drop points with fewer than 4 close grid neighbours (isolated points, mixed pixels at depth
+        edges): linear in the pixels, ~0.3 s per 2 MP.
+    statistical_filter : bool
+        Then also Open3D's statistical outlier removal (20 neighbours, 3 sigma); off by default: it
+        costs 2-4 s per 2 MP on two cores and finds little the grid filter left.
     watertight : bool
         Also build a Poisson surface of ``poisson_depth``.
     max_edge_factor : float
@@ -213,7 +218,7 @@ def reconstruct(
         removed_grid = int(keep.sum() - grid_keep.sum())
         keep = grid_keep
         rows, cols = np.nonzero(keep)
-        if rows.size > 20:
+        if statistical_filter and rows.size > 20:
             stat = statistical_outlier_mask(tri.points_mm[rows, cols], neighbors=20, std_ratio=3.0)
             removed_stat = int((~stat).sum())
             keep[rows[~stat], cols[~stat]] = False
@@ -254,7 +259,8 @@ def reconstruct(
     scale = 10.0 ** math.ceil(math.log10(max(max_depth, 1e-9) / 65000.0))
     scale = max(scale, 0.001)
     gaps = tri.ray_gap_mm[keep]
-    options = {"decode": opt.to_dict(), "filter_outliers": filter_outliers, "watertight": watertight,
+    options = {"decode": opt.to_dict(), "filter_outliers": filter_outliers,
+               "statistical_filter": statistical_filter, "watertight": watertight,
                "poisson_depth": poisson_depth, "max_edge_factor": max_edge_factor, **(extra_options or {})}
     report = ReconstructionModel.model_validate(dict(
         frame="camera",

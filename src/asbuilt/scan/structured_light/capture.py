@@ -146,7 +146,7 @@ def _numbered_like(names: Sequence[str]) -> re.Pattern[str] | None:
 
 
 def load_capture(folder: str | Path, sequence: PatternSequence | None = None, *,
-                 check_extra: bool = True) -> Capture:
+                 check_extra: bool = True, workers: int = 2) -> Capture:
     """Read a capture folder: one frame per pattern, named as the manifest says.
 
     Parameters
@@ -158,6 +158,8 @@ def load_capture(folder: str | Path, sequence: PatternSequence | None = None, *,
     check_extra : bool
         Refuse numbered images of the same family that the manifest does not list (a capture with
         more frames than patterns usually means frames were shifted by one).
+    workers : int
+        Threads reading images.
 
     Raises
     ------
@@ -187,18 +189,25 @@ def load_capture(folder: str | Path, sequence: PatternSequence | None = None, *,
                 raise InputError(f"{root}: {len(extra)} image(s) not in the pattern manifest: {', '.join(extra[:5])}",
                                  hint=f"the manifest lists {len(names)} patterns; remove the extra frames or "
                                       "use the manifest the capture was made with")
-    images: list[np.ndarray] = []
-    color = None
-    white = seq.find("white")
-    for i, name in enumerate(names):
-        raw = read_image(root / name, mode="unchanged")
-        if i in white[:1] and raw.ndim == 3 and raw.shape[2] >= 3 and raw.dtype == np.uint8:
-            color = np.ascontiguousarray(raw[..., :3])
+    from concurrent.futures import ThreadPoolExecutor
+
+    white = seq.find("white")[:1]
+
+    def read(i: int) -> tuple[np.ndarray, np.ndarray | None]:
+        raw = read_image(root / names[i], mode="unchanged")
+        colour = None
+        if i in white and raw.ndim == 3 and raw.shape[2] >= 3 and raw.dtype == np.uint8:
+            colour = np.ascontiguousarray(raw[..., :3])
         try:
-            images.append(to_gray(raw))
+            return to_gray(raw), colour
         except InputError as exc:
-            raise InputError(f"{root / name}: {exc.message}") from None
-    return Capture(seq, tuple(images), color, tuple(names))
+            raise InputError(f"{root / names[i]}: {exc.message}") from None
+
+    # the decoders release the GIL: two threads read about twice as fast on a 2-core machine
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        results = list(pool.map(read, range(len(names))))
+    color = next((c for _, c in results if c is not None), None)
+    return Capture(seq, tuple(g for g, _ in results), color, tuple(names))
 
 
 class FrameSource(Protocol):

@@ -59,34 +59,48 @@ def grid_mesh(points_mm: np.ndarray, valid: np.ndarray | None = None, *, focal_p
     vertices = P.reshape(-1, 3)[flat]
     if h < 2 or w < 2 or flat.size < 3:
         raise ReconstructionError("grid_mesh: fewer than three neighbouring points, nothing to mesh")
-    a, b = index[:-1, :-1].ravel(), index[:-1, 1:].ravel()  # top-left, top-right
-    c, d = index[1:, :-1].ravel(), index[1:, 1:].ravel()  # bottom-left, bottom-right
-    va, vb, vc, vd = a >= 0, b >= 0, c >= 0, d >= 0
-    full = va & vb & vc & vd
+    # per 2 x 2 block: corners a (top-left), b (top-right), c (bottom-left), d (bottom-right); squared
+    # edge lengths come from slices of the grid (no gathers), NaN where a corner is missing
+    Q = np.where(ok[..., None], P, np.nan)
+    A, B, C, D = Q[:-1, :-1], Q[:-1, 1:], Q[1:, :-1], Q[1:, 1:]
 
-    def length(i: np.ndarray, j: np.ndarray) -> np.ndarray:
-        return np.linalg.norm(vertices[np.maximum(i, 0)] - vertices[np.maximum(j, 0)], axis=1)
+    def sq(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        e = u - v
+        return np.einsum("ijk,ijk->ij", e, e)
 
-    ad_shorter = length(a, d) <= length(b, c)
-    tris = [
-        np.column_stack([a, c, d])[full & ad_shorter], np.column_stack([a, d, b])[full & ad_shorter],
-        np.column_stack([a, c, b])[full & ~ad_shorter], np.column_stack([b, c, d])[full & ~ad_shorter],
-        # three corners: keep the loop order a -> c -> d -> b (counter-clockwise seen from the camera)
-        np.column_stack([a, c, d])[~full & va & vc & vd], np.column_stack([c, d, b])[~full & vc & vd & vb],
-        np.column_stack([d, b, a])[~full & vd & vb & va], np.column_stack([b, a, c])[~full & vb & va & vc],
-    ]
-    faces = np.concatenate(tris).astype(np.int64)
-    if faces.size:
-        p0, p1, p2 = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
-        longest = np.maximum.reduce([np.linalg.norm(p1 - p0, axis=1), np.linalg.norm(p2 - p1, axis=1),
-                                     np.linalg.norm(p0 - p2, axis=1)])
-        keep = np.ones(len(faces), dtype=bool)
+    ab, cd, ac, bd, ad, bc = sq(A, B), sq(C, D), sq(A, C), sq(B, D), sq(A, D), sq(B, C)
+    va, vb, vc, vd = ok[:-1, :-1], ok[:-1, 1:], ok[1:, :-1], ok[1:, 1:]
+    ad_shorter = ad <= bc
+    if focal_px is not None or max_edge_mm is not None:
+        limit = np.full(ab.shape, np.inf)
         if focal_px is not None:
-            z = (p0[:, 2] + p1[:, 2] + p2[:, 2]) / 3.0
-            keep &= longest <= max_edge_factor * np.abs(z) / float(focal_px)
+            z = np.fmax(np.fmax(A[..., 2], B[..., 2]), np.fmax(C[..., 2], D[..., 2]))
+            limit = np.minimum(limit, (max_edge_factor * np.abs(z) / float(focal_px)) ** 2)
         if max_edge_mm is not None:
-            keep &= longest <= float(max_edge_mm)
-        faces = faces[keep]
+            limit = np.minimum(limit, float(max_edge_mm) ** 2)
+    else:
+        limit = None
+
+    def short(*edges: np.ndarray) -> np.ndarray:
+        if limit is None:
+            return np.ones(ab.shape, dtype=bool)
+        return np.maximum(np.maximum(edges[0], edges[1]), edges[2]) <= limit
+
+    ia, ib = index[:-1, :-1], index[:-1, 1:]
+    ic, id_ = index[1:, :-1], index[1:, 1:]
+    # counter-clockwise seen from the camera (loop a -> c -> d -> b); a block with four corners is split
+    # along its shorter diagonal, a block with three corners keeps the one triangle they make
+    kinds = (
+        (va & vc & vd & (~vb | ad_shorter) & short(ac, cd, ad), (ia, ic, id_)),
+        (va & vd & vb & (~vc | ad_shorter) & short(ad, bd, ab), (ia, id_, ib)),
+        (va & vc & vb & (~vd | ~ad_shorter) & short(ac, bc, ab), (ia, ic, ib)),
+        (vb & vc & vd & (~va | ~ad_shorter) & short(bc, cd, bd), (ib, ic, id_)),
+    )
+    tris = []
+    for mask, (i, j, k) in kinds:
+        sel = np.flatnonzero(mask.ravel())
+        tris.append(np.column_stack([i.ravel()[sel], j.ravel()[sel], k.ravel()[sel]]))
+    faces = np.concatenate(tris).astype(np.int64, copy=False)
     vertex_colors = None
     if colors is not None:
         vertex_colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)[flat]

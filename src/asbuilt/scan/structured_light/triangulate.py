@@ -154,66 +154,79 @@ def triangulate(decoded: Decoded, calibration: ProCamCalibration, *, min_angle_d
     xp = decoded.projector_x[rows, cols]
     yp = decoded.projector_y[rows, cols]
     has_x, has_y = "x" in decoded.axes, "y" in decoded.axes
-    r = pixel_rays(calibration.camera, np.column_stack([cols, rows]).astype(np.float64))
+    pixels = np.empty((len(rows), 2))
+    pixels[:, 0], pixels[:, 1] = cols, rows
+    nxy = calibration.camera.normalize_pixels(pixels)
+    del pixels
+    rx, ry = nxy[:, 0], nxy[:, 1]  # camera rays (rx, ry, 1)
     T = calibration.projector_from_camera
     R, t = T.rotation, T.translation_mm
     proj = calibration.projector
+    c = -R.T @ t  # projector centre in the camera frame
     gap = np.full(len(rows), np.nan)
     if has_x and has_y:
         method = "ray-ray"
-        q = pixel_rays(proj, np.column_stack([xp, yp]))
-        d = q @ R  # projector ray directions in the camera frame (R^T q)
-        c = -R.T @ t  # projector centre in the camera frame
+        pq = np.empty((len(xp), 2))
+        pq[:, 0], pq[:, 1] = xp, yp
+        q = proj.normalize_pixels(pq)
+        del pq
+        # projector ray directions in the camera frame: d = R^T q (component-wise: fewer temporaries)
+        dx = R[0, 0] * q[:, 0] + R[1, 0] * q[:, 1] + R[2, 0]
+        dy = R[0, 1] * q[:, 0] + R[1, 1] * q[:, 1] + R[2, 1]
+        dz = R[0, 2] * q[:, 0] + R[1, 2] * q[:, 1] + R[2, 2]
+        del q
         # closest point on the camera ray s * r to the projector ray c + u * d
-        a = np.einsum("ij,ij->i", r, r)
-        b = np.einsum("ij,ij->i", r, d)
-        cc = np.einsum("ij,ij->i", d, d)
-        rc = r @ c
-        dc = d @ c
+        a = rx * rx + ry * ry + 1.0
+        b = rx * dx + ry * dy + dz
+        cc = dx * dx + dy * dy + dz * dz
+        rc = rx * c[0] + ry * c[1] + c[2]
+        dc = dx * c[0] + dy * c[1] + dz * c[2]
         den = a * cc - b * b
         with np.errstate(divide="ignore", invalid="ignore"):
             s = (rc * cc - b * dc) / den
             u = (b * rc - a * dc) / den
-        p = r * s[:, None]
-        gap = np.linalg.norm(p - (c[None, :] + d * u[:, None]), axis=1)
+        gap = np.sqrt((s * rx - c[0] - u * dx) ** 2 + (s * ry - c[1] - u * dy) ** 2 + (s - c[2] - u * dz) ** 2)
     else:
         axis = "x" if has_x else "y"
         method = f"ray-plane-{axis}"
         coord = xp if has_x else yp
-        other = np.full(len(rows), proj.K[1, 2] if has_x else proj.K[0, 2])
-        c = -R.T @ t
+        centre = proj.K[1, 2] if has_x else proj.K[0, 2]
+        other = np.full(len(rows), centre)
+        Rr = np.column_stack([R[i, 0] * rx + R[i, 1] * ry + R[i, 2] for i in range(3)])  # R @ (rx, ry, 1)
         s = np.zeros(len(rows))
         for _ in range(3 if proj.has_distortion else 1):
             pix = np.column_stack([coord, other]) if has_x else np.column_stack([other, coord])
             q = pixel_rays(proj, pix)
-            # plane through the projector centre holding the rays of this column: n . X_p = 0
-            n = np.column_stack([np.ones(len(q)), np.zeros(len(q)), -q[:, 0]]) if has_x else \
-                np.column_stack([np.zeros(len(q)), np.ones(len(q)), -q[:, 1]])
-            Rr = r @ R.T  # R @ r per row
+            # plane through the projector centre holding the rays of this column: n . X_p = 0 with
+            # n = (1, 0, -u) for a column (u = its normalized x), (0, 1, -v) for a row
+            k = 0 if has_x else 1
             with np.errstate(divide="ignore", invalid="ignore"):
-                s = -(n @ t) / np.einsum("ij,ij->i", n, Rr)
+                s = -(t[k] - q[:, k] * t[2]) / (Rr[:, k] - q[:, k] * Rr[:, 2])
             if proj.has_distortion:
-                pts_p = (r * s[:, None]) @ R.T + t
-                moved = proj.project(pts_p)
+                moved = proj.project(Rr * s[:, None] + t)
                 other = moved[:, 1] if has_x else moved[:, 0]
-                other = np.where(np.isfinite(other), other, proj.K[1, 2] if has_x else proj.K[0, 2])
-        p = r * s[:, None]
-        d = p - c[None, :]
-    with np.errstate(invalid="ignore"):
-        cosang = np.einsum("ij,ij->i", r, d) / (np.linalg.norm(r, axis=1) * np.linalg.norm(d, axis=1))
+                other = np.where(np.isfinite(other), other, centre)
+        dx, dy, dz = s * rx - c[0], s * ry - c[1], s - c[2]
+    pz = s
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cosang = (rx * dx + ry * dy + dz) / np.sqrt((rx * rx + ry * ry + 1.0) * (dx * dx + dy * dy + dz * dz))
     angle = np.arccos(np.clip(cosang, -1.0, 1.0))
-    ok = np.isfinite(p).all(axis=1) & (p[:, 2] > 0) & (angle >= np.radians(min_angle_deg))
+    ok = np.isfinite(pz) & (pz > 0) & (angle >= np.radians(min_angle_deg))
     if method == "ray-ray":
-        limit = (2.0 * p[:, 2] / proj.K[0, 0]) if max_gap_mm is None else np.full(len(p), float(max_gap_mm))
+        limit = (2.0 * pz / proj.K[0, 0]) if max_gap_mm is None else np.full(len(pz), float(max_gap_mm))
         ok &= gap <= np.maximum(limit, 1e-9)
+    rr, cc_ = rows[ok], cols[ok]
     points = np.full((h, w, 3), np.nan)
-    points[rows[ok], cols[ok]] = p[ok]
+    so = s[ok]
+    points[rr, cc_, 0] = so * rx[ok]
+    points[rr, cc_, 1] = so * ry[ok]
+    points[rr, cc_, 2] = so
     valid = np.zeros((h, w), dtype=bool)
-    valid[rows[ok], cols[ok]] = True
+    valid[rr, cc_] = True
     gap_map = np.full((h, w), np.nan)
-    gap_map[rows[ok], cols[ok]] = gap[ok]
+    gap_map[rr, cc_] = gap[ok]
     angle_map = np.full((h, w), np.nan)
-    angle_map[rows[ok], cols[ok]] = angle[ok]
+    angle_map[rr, cc_] = angle[ok]
     for a_ in (points, valid, gap_map, angle_map):
         a_.setflags(write=False)
     return Triangulation(points, valid, gap_map, angle_map, method)
