@@ -51,7 +51,7 @@ def grid_mesh(points_mm: np.ndarray, valid: np.ndarray | None = None, *, focal_p
     P = np.asarray(points_mm, dtype=np.float64)
     if P.ndim != 3 or P.shape[2] != 3:
         raise ReconstructionError(f"grid_mesh: expected (H, W, 3) points, got {P.shape}")
-    ok: np.ndarray = np.isfinite(P).all(axis=2)
+    ok = np.asarray(np.isfinite(P).all(axis=2), dtype=bool)
     if valid is not None:
         ok &= np.asarray(valid, dtype=bool)
     h, w = ok.shape
