@@ -51,6 +51,12 @@ def _global_options(
 app.command("inspect")(inspect_command)
 app.command("synth")(synth_command)
 app.command("demo")(demo_command)
+# photo gauging (issue 3): measure, mat, calibrate camera, reverse
+from asbuilt.cli.measure import calibrate_app, mat_command, measure_command  # noqa: E402
+
+app.command("measure")(measure_command)
+app.command("mat")(mat_command)
+app.add_typer(calibrate_app, name="calibrate")
 
 from asbuilt.cli.sl import sl_app  # noqa: E402  (structured light: patterns, capture, calibrate, reconstruct)
 

@@ -1,0 +1,198 @@
+"""A circular sticker of known diameter as the scale reference (the source method, made sub-pixel).
+
+The sticker is found as the most circular coloured blob (or the blob nearest ``color``); its edge is
+located to a fraction of a pixel along the normals (:func:`asbuilt.profile.outline.refine_ring`) on
+the channel where it contrasts most with its surround, and an ellipse is fitted to those edge points.
+The ellipse's major axis is the sticker's diameter seen without foreshortening, so a small camera
+tilt does not bias the scale (it still changes the scale across the photo: ~0.1 % at 0.5°).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from asbuilt.calibrate.plane import PlaneMapping, Reference
+from asbuilt.errors import DetectionError, InputError
+from asbuilt.geometry.camera import CameraIntrinsics
+
+__all__ = ["COLOR_HUES_DEG", "CircleReference", "circle_mapping", "detect_circle_reference", "parse_color"]
+
+COLOR_HUES_DEG = {"red": 0.0, "orange": 30.0, "yellow": 60.0, "green": 120.0, "cyan": 180.0, "blue": 240.0,
+                  "magenta": 300.0}
+
+
+@dataclass(frozen=True, slots=True)
+class CircleReference:
+    """The sticker seen in the photo (distorted pixels).
+
+    ``center_px (2,)``, ``axes_px`` (major, minor) full lengths, ``angle_deg`` of the major axis,
+    ``edge_px (N, 2)`` refined edge points, ``residual_px`` RMS distance of the edge to the ellipse,
+    ``mask`` (H, W) bool of the blob.
+    """
+
+    center_px: np.ndarray
+    axes_px: tuple[float, float]
+    angle_deg: float
+    edge_px: np.ndarray
+    residual_px: float
+    mask: np.ndarray
+
+
+def parse_color(text: str | None) -> float | None:
+    """Hue in degrees of a colour name or ``#rrggbb``; None for automatic."""
+    if text is None or text == "auto":
+        return None
+    t = text.strip().lower()
+    if t in COLOR_HUES_DEG:
+        return COLOR_HUES_DEG[t]
+    if t.startswith("#") and len(t) == 7:
+        import colorsys
+
+        try:
+            r, g, b = (int(t[i:i + 2], 16) / 255.0 for i in (1, 3, 5))
+        except ValueError:
+            pass
+        else:
+            return colorsys.rgb_to_hsv(r, g, b)[0] * 360.0
+    raise InputError(f"--reference-color {text!r}: expected a colour name ({', '.join(COLOR_HUES_DEG)}), "
+                     "#rrggbb or auto")
+
+
+def _candidates(image: np.ndarray, hue_deg: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(label image, per-label score) of colourful blobs."""
+    import cv2
+
+    hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV_FULL)
+    hue = hsv[..., 0].astype(np.float32) * (360.0 / 256.0)
+    sat = hsv[..., 1].astype(np.float32) / 255.0
+    val = hsv[..., 2].astype(np.float32) / 255.0
+    colourful = (sat > 0.45) & (val > 0.12)
+    if hue_deg is not None:
+        diff = np.abs((hue - hue_deg + 180.0) % 360.0 - 180.0)
+        colourful &= diff < 25.0
+    mask = cv2.morphologyEx(colourful.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    scores = np.zeros(count)
+    min_area = max(60.0, 1e-5 * image.shape[0] * image.shape[1])
+    for k in range(1, count):
+        area = stats[k, cv2.CC_STAT_AREA]
+        if area < min_area:
+            continue
+        blob = (labels[stats[k, 1]:stats[k, 1] + stats[k, 3], stats[k, 0]:stats[k, 0] + stats[k, 2]] == k)
+        contours, _ = cv2.findContours(blob.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        perimeter = max(cv2.arcLength(c, True) for c in contours)
+        circularity = 4.0 * math.pi * area / max(perimeter, 1.0) ** 2
+        touches = (stats[k, 0] <= 1 or stats[k, 1] <= 1 or stats[k, 0] + stats[k, 2] >= image.shape[1] - 1
+                   or stats[k, 1] + stats[k, 3] >= image.shape[0] - 1)
+        if circularity > 0.7 and not touches:
+            scores[k] = circularity * math.log(area)
+    return labels, scores
+
+
+def detect_circle_reference(image: np.ndarray, *, color: str | None = None) -> CircleReference:
+    """Find the circular sticker in a BGR photo.
+
+    Raises
+    ------
+    DetectionError
+        No round coloured blob is in view.
+    """
+    import cv2
+
+    from asbuilt.profile.outline import linear_channels, refine_ring
+
+    if image.ndim != 3:
+        raise DetectionError("the circle reference needs a colour photo", hint="use a colour image or --markers")
+    hue = parse_color(color)
+    labels, scores = _candidates(image, hue)
+    if scores.size <= 1 or scores.max() <= 0:
+        raise DetectionError(
+            "no circular reference sticker was found" + (f" of colour {color}" if color else ""),
+            hint="make sure the whole sticker is in view and clearly coloured, or name it with --reference-color",
+        )
+    blob = labels == int(np.argmax(scores))
+    contours, _ = cv2.findContours(blob.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    contour = max(contours, key=cv2.contourArea).reshape(-1, 2).astype(np.float64)
+    channels = linear_channels(image)
+    ring = cv2.dilate(blob.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool) & ~blob
+    inside = channels[blob]
+    outside = channels[ring]
+    contrast = np.abs(np.median(inside, axis=0) - np.median(outside, axis=0))
+    channel = np.ascontiguousarray(channels[..., int(np.argmax(contrast))])
+    edge, _, ok = refine_ring(channel, contour, outward_is_brighter=None, search_px=4.0)
+    edge = edge[ok]
+    if len(edge) < 12:
+        raise DetectionError("the circular sticker's edge could not be located", hint="is the photo sharp?")
+    (cx, cy), (a, b), angle = cv2.fitEllipse(edge.astype(np.float32))
+    major, minor = (a, b) if a >= b else (b, a)
+    if a < b:
+        angle += 90.0
+    residual = _ellipse_residual(edge, np.array([cx, cy]), major, minor, angle)
+    return CircleReference(np.array([cx, cy], dtype=np.float64), (float(major), float(minor)), float(angle % 180.0),
+                           edge, residual, blob)
+
+
+def _ellipse_residual(points: np.ndarray, center: np.ndarray, major: float, minor: float, angle_deg: float) -> float:
+    t = math.radians(angle_deg)
+    R = np.array([[math.cos(t), math.sin(t)], [-math.sin(t), math.cos(t)]])
+    q = (points - center) @ R.T
+    r = np.hypot(q[:, 0] / (major / 2.0), q[:, 1] / (minor / 2.0))
+    return float(np.sqrt(np.mean(((r - 1.0) * (major + minor) / 4.0) ** 2)))
+
+
+def circle_mapping(image: np.ndarray, diameter_mm: float, *, color: str | None = None,
+                   intrinsics: CameraIntrinsics | None = None, reference_height_mm: float = 0.0,
+                   default_hfov_deg: float = 55.0) -> tuple[Reference, CircleReference, list[str]]:
+    """Scale from a circle sticker: a similarity (no rectification) centred on the sticker.
+
+    The mat frame's origin is the sticker's centre, x along the image's columns, y up the image.
+    ``reference_height_mm`` is the height of the sticker above the table (the part's thickness when
+    the sticker sits on its top face). The camera's centre is put above the principal point at the
+    height the scale and the focal length give (estimated from ``default_hfov_deg`` without intrinsics).
+    """
+    if not (math.isfinite(diameter_mm) and diameter_mm > 0):
+        raise InputError(f"--reference circle:{diameter_mm}: the diameter must be a positive number of mm")
+    ref = detect_circle_reference(image, color=color)
+    h, w = image.shape[:2]
+    notes: list[str] = []
+    if intrinsics is not None and intrinsics.has_distortion:
+        edge = intrinsics.undistort_points(ref.edge_px)
+        import cv2
+
+        (cx, cy), (a, b), _ = cv2.fitEllipse(edge.astype(np.float32))
+        centre, major = np.array([cx, cy]), max(a, b)
+    else:
+        centre, major = ref.center_px, ref.axes_px[0]
+    s = diameter_mm / major
+    H = np.array([[s, 0.0, -s * centre[0]], [0.0, -s, s * centre[1]], [0.0, 0.0, 1.0]])
+    if intrinsics is not None:
+        f = float(intrinsics.K[0, 0])
+        pp = intrinsics.K[:2, 2]
+        exact = True
+    else:
+        f = (w / 2.0) / math.tan(math.radians(default_hfov_deg) / 2.0)
+        pp = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+        exact = False
+        notes.append("no --calibration: lens distortion is not corrected and the camera height (for the "
+                     f"perspective of faces at other heights) assumes a {default_hfov_deg:.0f}° field of view")
+    nadir = np.array([s * (pp[0] - centre[0]), -s * (pp[1] - centre[1])])
+    camera = np.array([nadir[0], nadir[1], reference_height_mm + f * s])
+    n_edge = len(ref.edge_px)
+    rel = math.hypot(2.0 * ref.residual_px / math.sqrt(n_edge / 2.0) / major, 0.0)
+    eccentric = 1.0 - ref.axes_px[1] / ref.axes_px[0]
+    if eccentric > 0.02:
+        notes.append(f"the sticker looks {100 * eccentric:.1f} % elliptical: the camera is tilted by about "
+                     f"{math.degrees(math.acos(1 - eccentric)):.0f}°, which a single sticker cannot correct; use an "
+                     "ArUco mat (--markers) for tilted views")
+    details = {"center_px": ref.center_px.tolist(), "axes_px": list(ref.axes_px), "angle_deg": ref.angle_deg,
+               "edge_points": n_edge, "residual_px": ref.residual_px, "diameter_mm": diameter_mm}
+    mapping = PlaneMapping(H, reference_height_mm, camera, exact, intrinsics, "circle", s, s * rel, False, details)
+    import cv2
+
+    contours, _ = cv2.findContours(ref.mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    poly = max(contours, key=cv2.contourArea).reshape(-1, 2).astype(np.float64)
+    grown = ref.center_px + (poly - ref.center_px) * 1.15 + np.sign(poly - ref.center_px) * 2.0
+    return Reference(mapping, (grown,), None), ref, notes

@@ -1,0 +1,130 @@
+"""Photo gauging commands: ``asbuilt measure``, ``asbuilt mat``, ``asbuilt calibrate camera``, ``asbuilt reverse``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from asbuilt.cli import _console
+from asbuilt.errors import InputError
+
+calibrate_app = typer.Typer(help="Calibrate cameras.", no_args_is_help=True)
+
+
+def _parse_roi(text: str | None) -> tuple[int, int, int, int] | None:
+    if text is None:
+        return None
+    try:
+        x, y, w, h = (int(round(float(v))) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--roi {text!r}: expected x,y,w,h in pixels") from None
+    if w <= 0 or h <= 0:
+        raise InputError(f"--roi {text!r}: width and height must be positive")
+    return x, y, w, h
+
+
+def measure_command(
+    images: Annotated[list[Path], typer.Argument(help="Photos (PNG, JPEG, TIFF...) of parts with the reference.")],
+    reference: Annotated[str | None, typer.Option("--reference", help="circle:DIAMETER_MM (a round sticker).")] = None,
+    markers: Annotated[
+        str | None, typer.Option("--markers", help="ArUco mat layout JSON (asbuilt mat writes one), or A4/A3/letter.")
+    ] = None,
+    board: Annotated[
+        str | None, typer.Option("--board", help="checker:COLSxROWS:SQUARE_MM or charuco:COLSxROWS:SQ:MARKER[:DICT].")
+    ] = None,
+    reference_color: Annotated[
+        str | None, typer.Option("--reference-color", help="Sticker colour: red, green, blue, ..., #rrggbb.")
+    ] = None,
+    calibration: Annotated[
+        Path | None, typer.Option("--calibration", help="camera.json from `asbuilt calibrate camera`.")
+    ] = None,
+    thickness: Annotated[float | None, typer.Option("--thickness", help="Part thickness in mm (solid, heights).")] = None,
+    roi: Annotated[str | None, typer.Option("--roi", help="x,y,w,h: look for parts only there (pixels).")] = None,
+    tolerance: Annotated[
+        float | None, typer.Option("--tolerance", help="Chord tolerance of the fitted primitives, mm.")
+    ] = None,
+    out: Annotated[Path, typer.Option("--out", help="Run folder (replaced when the run succeeds).")] = Path("measure"),
+    json_output: Annotated[bool, typer.Option("--json", help="Print measurement.json on stdout.")] = False,
+) -> None:
+    """Measure parts in photos: profile, holes, dimensions -> DXF, SVG, STEP, STL, macros, report."""
+    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.pipelines.measure import measure_photos, parse_reference, write_measurement
+
+    _console.set_json_mode(json_output)
+    spec = parse_reference(reference, markers, board, color=reference_color)
+    with _console.progress("measuring") as progress:
+        model, results = measure_photos(list(images), spec, calibration=calibration, thickness_mm=thickness,
+                                        roi=_parse_roi(roi), tolerance_mm=tolerance, progress=progress)
+    with staged_output_dir(out) as staging:
+        write_measurement(staging, model, results)
+    for warning in model.warnings:
+        _console.warn(warning)
+    if json_output:
+        _console.out(model.to_json())
+        return
+    s = model.scale
+    _console.info(f"scale: {s['method']}, {s['mm_per_px']:.5f} mm/px")
+    for o in model.objects:
+        b = o["bbox"]
+        holes = ", ".join(f"Ø{h['circle']['diameter_mm']:.3f}" for h in o["holes"] if h["circle"]) or "none round"
+        _console.info(f"part {o['id']}: {b['width_mm']:.3f} x {b['height_mm']:.3f} mm, area {o['area_mm2']:.1f} mm², "
+                      f"{len(o['holes'])} hole(s): {holes}")
+    _console.info(f"report: {Path(out).resolve() / 'report.html'}")
+
+
+def mat_command(
+    out: Annotated[Path, typer.Option("--out", help="PDF to write; the SVG and the layout JSON go beside it.")] = Path(
+        "mat.pdf"),
+    size: Annotated[str, typer.Option("--size", help="Paper: A5, A4, A3, letter.")] = "A4",
+    dictionary: Annotated[str, typer.Option("--dictionary", help="ArUco dictionary.")] = "DICT_4X4_50",
+    marker_mm: Annotated[float, typer.Option("--marker-mm", help="Marker side in mm.")] = 30.0,
+    per_side: Annotated[int, typer.Option("--per-side", help="Markers along each edge (corners included).")] = 3,
+) -> None:
+    """Write a printable ArUco mat: PDF + SVG at true size, and its layout JSON for --markers."""
+    from asbuilt.calibrate.mat import mat_layout, mat_pdf, mat_svg
+    from asbuilt.io import atomic_write_bytes, atomic_write_text
+
+    if out.suffix.lower() != ".pdf":
+        raise InputError(f"--out {out}: expected a .pdf file name (the .svg and .json are written beside it)")
+    layout = mat_layout(size, dictionary=dictionary, marker_mm=marker_mm, per_side=per_side)
+    if not out.parent.exists():
+        raise InputError(f"--out {out}: the folder {out.parent} does not exist")
+    atomic_write_bytes(out, mat_pdf(layout))
+    atomic_write_text(out.with_suffix(".svg"), mat_svg(layout))
+    atomic_write_text(out.with_suffix(".json"), json.dumps(layout.to_dict(), indent=2) + "\n")
+    _console.info(f"wrote {out}, {out.with_suffix('.svg').name} and {out.with_suffix('.json').name} "
+                  f"({len(layout.ids)} markers); print at 100 % and check the 100 mm bar")
+
+
+@calibrate_app.command("camera")
+def calibrate_camera_command(
+    images: Annotated[list[Path], typer.Argument(help="Photos of the board in different poses.")],
+    board: Annotated[str, typer.Option("--board", help="checker:COLSxROWS:SQUARE_MM or charuco:...")],
+    out: Annotated[Path, typer.Option("--out", help="Calibration JSON to write.")] = Path("camera.json"),
+    model: Annotated[str, typer.Option("--model", help="Distortion terms: k1k2p1p2k3, k1k2p1p2, k1.")] = "k1k2p1p2k3",
+    json_output: Annotated[bool, typer.Option("--json", help="Print the calibration on stdout.")] = False,
+) -> None:
+    """Calibrate a camera (K, distortion, RMS and per-view reprojection errors) from board photos."""
+    from asbuilt.calibrate.board import BoardSpec
+    from asbuilt.calibrate.camera import calibrate_camera
+    from asbuilt.io import atomic_write_text, read_image
+
+    _console.set_json_mode(json_output)
+    if model not in ("k1k2p1p2k3", "k1k2p1p2", "k1"):
+        raise InputError(f"--model {model!r}: use k1k2p1p2k3, k1k2p1p2 or k1")
+    spec = BoardSpec.parse(board)
+    pictures = [read_image(p) for p in images]
+    result = calibrate_camera(pictures, spec, names=[p.name for p in images], model=model)
+    text = json.dumps(result.to_dict(), indent=2) + "\n"
+    atomic_write_text(out, text)
+    for s in result.skipped:
+        _console.warn(f"{s['image']}: skipped ({s['reason']})")
+    if json_output:
+        _console.out(text)
+    else:
+        K = result.intrinsics.K
+        _console.info(f"{len(result.per_view)} views, RMS {result.rms_px:.3f} px, fx {K[0, 0]:.2f} fy {K[1, 1]:.2f} "
+                      f"cx {K[0, 2]:.2f} cy {K[1, 2]:.2f}; wrote {out}")

@@ -1,0 +1,226 @@
+"""Dimensions of a measured profile, each with a standard uncertainty.
+
+The minimum-area rectangle, area and perimeter are taken on the *fitted* profile (primitives
+sampled finely), not on the raw edge points, whose noise would inflate the perimeter and push the
+rectangle outwards. Uncertainties combine the fit (RMS residual over the square root of the number
+of points that determine the value) and the scale (``uncertainty_mm_per_px / mm_per_px`` times the
+value), in quadrature; they are standard (k = 1) uncertainties.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from asbuilt.geometry.profile import Arc2D, Circle2D, Line2D
+from asbuilt.profile.fit import CircleFit, FittedPrimitive, fit_circle, fit_primitives, sample_primitives
+
+__all__ = ["MeasuredHole", "MeasuredObject", "measure_profile", "noise_mm"]
+
+
+def noise_mm(points: np.ndarray, window: int = 9) -> float:
+    """Robust edge noise: median absolute deviation of points from lines fitted over short windows."""
+    p = np.asarray(points, dtype=np.float64)
+    n = len(p)
+    if n < window + 2:
+        return 0.0
+    half = window // 2
+    idx = (np.arange(n)[:, None] + np.arange(-half, half + 1)[None, :]) % n
+    w = p[idx]
+    m = w.mean(axis=1, keepdims=True)
+    q = w - m
+    cov = np.einsum("nki,nkj->nij", q, q)
+    _, vecs = np.linalg.eigh(cov)
+    normal = vecs[:, :, 0]
+    res = np.einsum("nki,ni->nk", q, normal)[:, half]
+    return float(1.4826 * np.median(np.abs(res)) * math.sqrt(window / (window - 2.0)))
+
+
+@dataclass(frozen=True, slots=True)
+class MeasuredHole:
+    """A hole: its ring (mm), a circle fit (None when it is not round) and its primitives."""
+
+    outline_mm: np.ndarray
+    circle: CircleFit | None
+    circle_sigma_mm: tuple[float, float]
+    primitives: list[FittedPrimitive]
+
+
+@dataclass(frozen=True, slots=True)
+class MeasuredObject:
+    """One part's profile and dimensions (mat frame, mm)."""
+
+    outline_mm: np.ndarray
+    primitives: list[FittedPrimitive]
+    holes: list[MeasuredHole]
+    area_mm2: float
+    perimeter_mm: float
+    bbox: dict[str, Any]
+    edges: list[dict[str, Any]]
+    hole_distances: list[dict[str, Any]]
+    uncertainty: dict[str, Any]
+    noise_mm: float
+    tolerance_mm: float
+
+    def loops(self) -> tuple[list[Line2D | Arc2D | Circle2D], list[list[Line2D | Arc2D | Circle2D]]]:
+        return [p.shape for p in self.primitives], [[p.shape for p in h.primitives] for h in self.holes]
+
+
+def _signed_area(ring: np.ndarray) -> float:
+    x, y = ring[:, 0], ring[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def _ccw(ring: np.ndarray, ccw: bool) -> np.ndarray:
+    return ring if (_signed_area(ring) > 0) == ccw else ring[::-1].copy()
+
+
+def _min_rect(points: np.ndarray) -> dict[str, Any]:
+    from shapely import MultiPoint
+
+    rect = np.asarray(MultiPoint(points).minimum_rotated_rectangle.exterior.coords)[:4]
+    e1, e2 = rect[1] - rect[0], rect[2] - rect[1]
+    l1, l2 = float(np.linalg.norm(e1)), float(np.linalg.norm(e2))
+    width_vec = e1 if l1 >= l2 else e2
+    angle = math.degrees(math.atan2(width_vec[1], width_vec[0]))
+    if angle <= -90.0:
+        angle += 180.0
+    elif angle > 90.0:
+        angle -= 180.0
+    return {"width_mm": max(l1, l2), "height_mm": min(l1, l2), "center_mm": rect.mean(axis=0).tolist(),
+            "angle_deg": angle, "corners_mm": rect.tolist()}
+
+
+def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.ndarray | None]], *,
+                    tolerance_mm: float | None = None, scale_rel_uncertainty: float = 0.0) -> MeasuredObject:
+    """Fit primitives and compute the dimensions of one part.
+
+    Parameters
+    ----------
+    outline_mm : (N, 2) float64
+        Outer edge points in order.
+    holes : list of ``(points (M, 2), preferred (M,) bool or None)``
+        Each hole's edge points; ``preferred`` marks the points seen directly against the background
+        (the top rim: :func:`asbuilt.profile.rectify.ring_to_mm`), used alone for the circle when
+        they cover at least 150° of it (the bottom rim is seen beside the hole's wall, whose shading
+        biases its edge).
+    tolerance_mm : float, optional
+        Chord tolerance of the primitives; default ``max(0.05 mm, 6 x edge noise)``.
+    scale_rel_uncertainty : float
+        Relative standard uncertainty of the scale.
+    """
+    outline = _ccw(np.asarray(outline_mm, dtype=np.float64), True)
+    sigma = noise_mm(outline)
+    tol = float(tolerance_mm) if tolerance_mm is not None else max(0.05, 6.0 * sigma)
+    prims = fit_primitives(outline, tolerance_mm=tol)
+    fitted_ring = sample_primitives(prims)
+    rel = float(scale_rel_uncertainty)
+    measured_holes: list[MeasuredHole] = []
+    hole_rings = []
+    for pts, preferred in holes:
+        ring = _ccw(np.asarray(pts, dtype=np.float64), False)
+        if preferred is not None and _signed_area(np.asarray(pts)) > 0:
+            preferred = preferred[::-1]
+        hole_noise = noise_mm(ring)
+        hole_tol = tolerance_mm if tolerance_mm is not None else max(0.05, 6.0 * hole_noise)
+        try:
+            hprims = fit_primitives(ring, tolerance_mm=hole_tol)
+        except Exception:
+            continue
+        circle = None
+        csig = (math.nan, math.nan)
+        if len(hprims) == 1 and isinstance(hprims[0].shape, Circle2D):
+            use = ring
+            if preferred is not None and preferred.sum() >= 12:
+                ang = np.arctan2(*(ring[preferred] - ring.mean(axis=0)).T[::-1])
+                covered = _angular_cover(ang)
+                if covered >= math.radians(150.0):
+                    use = ring[preferred]
+            circle = fit_circle(use)
+            full = fit_circle(ring)
+            circle = CircleFit(circle.center_mm, circle.radius_mm, full.residuals_mm, full.rms_mm)
+            n = len(use)
+            d = 2.0 * circle.radius_mm
+            csig = (math.hypot(circle.rms_mm * math.sqrt(2.0 / n), math.hypot(*circle.center_mm) * rel * 0.0),
+                    math.hypot(2.0 * circle.rms_mm * math.sqrt(2.0 / n), d * rel))
+            hprims = [FittedPrimitive(Circle2D(circle.center_mm, circle.radius_mm), hprims[0].rms_mm,
+                                      hprims[0].max_mm, hprims[0].points, hprims[0].first, hprims[0].last)]
+        measured_holes.append(MeasuredHole(ring, circle, csig, hprims))
+        hole_rings.append(sample_primitives(hprims))
+    from shapely import Polygon
+
+    poly = Polygon(fitted_ring, hole_rings)
+    if not poly.is_valid:
+        poly = poly.buffer(0)
+    area = float(poly.area)
+    perimeter = float(sum(_length(p.shape) for p in prims))
+    bbox = _min_rect(fitted_ring)
+    n_edge = max(1, len(outline) // 4)
+    sig_edge = sigma / math.sqrt(n_edge)
+    bbox["width_sigma_mm"] = math.hypot(math.sqrt(2.0) * sig_edge, bbox["width_mm"] * rel)
+    bbox["height_sigma_mm"] = math.hypot(math.sqrt(2.0) * sig_edge, bbox["height_mm"] * rel)
+    edges = []
+    lines = [(k, p) for k, p in enumerate(prims) if isinstance(p.shape, Line2D)]
+    for k, p in lines:
+        line = p.shape
+        assert isinstance(line, Line2D)
+        nxt = prims[(k + 1) % len(prims)].shape
+        entry: dict[str, Any] = {"index": k, "length_mm": line.length_mm,
+                                 "length_sigma_mm": math.hypot(p.rms_mm * math.sqrt(2.0 / max(p.points, 1)),
+                                                               line.length_mm * rel),
+                                 "direction_deg": math.degrees(math.atan2(*(line.end_mm - line.start_mm)[::-1]))}
+        if isinstance(nxt, Line2D):
+            d1 = (line.end_mm - line.start_mm) / max(line.length_mm, 1e-12)
+            d2 = (nxt.end_mm - nxt.start_mm) / max(nxt.length_mm, 1e-12)
+            turn = math.atan2(d1[0] * d2[1] - d1[1] * d2[0], float(d1 @ d2))
+            entry["angle_to_next_deg"] = 180.0 - math.degrees(turn)  # interior angle (CCW outline)
+        edges.append(entry)
+    centres = [(i, h.circle.center_mm) for i, h in enumerate(measured_holes) if h.circle is not None]
+    distances = []
+    for a in range(len(centres)):
+        for b in range(a + 1, len(centres)):
+            (i, ca), (j, cb) = centres[a], centres[b]
+            dist = float(np.linalg.norm(cb - ca))
+            sa, sb = measured_holes[i].circle_sigma_mm[0], measured_holes[j].circle_sigma_mm[0]
+            distances.append({"holes": [i, j], "distance_mm": dist,
+                              "sigma_mm": math.hypot(math.hypot(sa, sb), dist * rel)})
+    uncertainty = {"k": 1, "edge_noise_mm": sigma, "scale_relative": rel,
+                   "width_mm": bbox["width_sigma_mm"], "height_mm": bbox["height_sigma_mm"],
+                   "area_mm2": math.hypot(perimeter * sig_edge, 2.0 * area * rel),
+                   "perimeter_mm": math.hypot(sig_edge * math.sqrt(len(prims)), perimeter * rel)}
+    return MeasuredObject(outline, prims, measured_holes, area, perimeter, bbox, edges, distances, uncertainty,
+                          sigma, tol)
+
+
+def _angular_cover(angles: np.ndarray) -> float:
+    """Angle spanned by a set of directions (2 pi minus the largest gap)."""
+    a = np.sort(np.mod(angles, 2 * math.pi))
+    if len(a) < 2:
+        return 0.0
+    gaps = np.diff(np.concatenate([a, a[:1] + 2 * math.pi]))
+    return float(2 * math.pi - gaps.max())
+
+
+def _length(s: Line2D | Arc2D | Circle2D) -> float:
+    if isinstance(s, Circle2D):
+        return 2.0 * math.pi * float(s.radius_mm)
+    return s.length_mm
+
+
+def primitive_json(p: FittedPrimitive) -> dict[str, Any]:
+    """The ``primitives`` entries of ``measurement.json``."""
+    s = p.shape
+    base: dict[str, Any] = {"type": p.kind, "rms_mm": p.rms_mm, "max_mm": p.max_mm, "points": p.points}
+    if isinstance(s, Line2D):
+        base |= {"start_mm": s.start_mm.tolist(), "end_mm": s.end_mm.tolist(), "length_mm": s.length_mm}
+    elif isinstance(s, Arc2D):
+        base |= {"center_mm": s.center_mm.tolist(), "radius_mm": float(s.radius_mm),
+                 "start_angle_deg": math.degrees(s.start_angle_rad), "sweep_deg": math.degrees(s.sweep_rad),
+                 "start_mm": s.start_mm.tolist(), "end_mm": s.end_mm.tolist()}
+    else:
+        base |= {"center_mm": s.center_mm.tolist(), "radius_mm": float(s.radius_mm),
+                 "diameter_mm": 2.0 * float(s.radius_mm)}
+    return base

@@ -1,0 +1,351 @@
+"""Primitive fitting: a measured closed outline split into lines, arcs and circles within a tolerance.
+
+Nothing in OpenCV or shapely segments a noisy closed curve into fitted lines *and* arcs
+(``approxPolyDP`` gives polygons only; ``fitEllipse``/``fitLine`` fit one primitive to given points),
+so the segmentation is written here:
+
+1. a ring that one circle fits within the tolerance is a circle;
+2. otherwise Douglas–Peucker breakpoints (at the tolerance) are candidate junctions, and vertices
+   where the outline turns by more than ``corner_deg`` are corners that always split it;
+3. between corners, dynamic programming over the breakpoints picks the fewest primitives (line or
+   arc, each fitted to its points by total least squares / geometric circle fit) whose 99th-percentile
+   residual stays within the tolerance, ties broken by the sum of squared residuals;
+4. consecutive primitives meet at the intersection of two lines (sharp corners) or at the mean of
+   the junction point's projections onto both (tangent line-arc joins), so loops close exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from asbuilt.errors import InvalidValueError
+from asbuilt.geometry.profile import Arc2D, Circle2D, Line2D
+
+__all__ = ["CircleFit", "FittedPrimitive", "fit_circle", "fit_line", "fit_primitives", "sample_primitives"]
+
+Primitive = Line2D | Arc2D | Circle2D
+
+
+@dataclass(frozen=True, slots=True)
+class CircleFit:
+    """Geometric circle fit: ``center_mm (2,)``, ``radius_mm``, residuals (N,) signed radial, ``rms_mm``."""
+
+    center_mm: np.ndarray
+    radius_mm: float
+    residuals_mm: np.ndarray
+    rms_mm: float
+
+    @property
+    def roundness_mm(self) -> float:
+        """Peak-to-valley radial deviation (the roundness of ISO 12181, least-squares reference)."""
+        return float(self.residuals_mm.max() - self.residuals_mm.min()) if self.residuals_mm.size else 0.0
+
+
+def fit_circle(points: np.ndarray, *, iterations: int = 20) -> CircleFit:
+    """Least-squares circle (algebraic start, then Gauss–Newton on the geometric distances)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(p) < 3:
+        raise InvalidValueError(f"fit_circle: need at least 3 points, got {len(p)}")
+    m = p.mean(axis=0)
+    q = p - m
+    A = np.column_stack([q, np.ones(len(q))])
+    b = (q**2).sum(axis=1)
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    c = sol[:2] / 2.0
+    r = math.sqrt(max(sol[2] + c @ c, 1e-300))
+    for _ in range(iterations):
+        d = q - c
+        dist = np.linalg.norm(d, axis=1)
+        dist[dist == 0] = 1e-12
+        res = dist - r
+        J = np.column_stack([-d[:, 0] / dist, -d[:, 1] / dist, -np.ones(len(q))])
+        step, *_ = np.linalg.lstsq(J, -res, rcond=None)
+        c = c + step[:2]
+        r = r + step[2]
+        if np.abs(step).max() < 1e-12 * max(1.0, abs(r)):
+            break
+    res = np.linalg.norm(q - c, axis=1) - r
+    return CircleFit(c + m, float(abs(r)), res, float(np.sqrt(np.mean(res**2))))
+
+
+def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Total-least-squares line: ``(point (2,), unit direction (2,), signed residuals (N,))``."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    m = p.mean(axis=0)
+    _, _, vt = np.linalg.svd(p - m, full_matrices=False)
+    d = vt[0]
+    n = np.array([-d[1], d[0]])
+    return m, d, (p - m) @ n
+
+
+@dataclass(frozen=True, slots=True)
+class FittedPrimitive:
+    """A primitive with the statistics of its fit: ``rms_mm``, ``max_mm`` (|residual|), ``points``."""
+
+    shape: Primitive
+    rms_mm: float
+    max_mm: float
+    points: int
+    first: int
+    last: int
+
+    @property
+    def kind(self) -> str:
+        return {Line2D: "line", Arc2D: "arc", Circle2D: "circle"}[type(self.shape)]
+
+
+def _douglas_peucker(points: np.ndarray, i: int, j: int, eps: float, out: list[int]) -> None:
+    """Indices of DP breakpoints strictly between i and j (open polyline points[i..j])."""
+    stack = [(i, j)]
+    while stack:
+        a, b = stack.pop()
+        if b - a < 2:
+            continue
+        seg = points[a + 1:b]
+        d = points[b] - points[a]
+        norm = float(np.hypot(*d))
+        if norm == 0:
+            dist = np.linalg.norm(seg - points[a], axis=1)
+        else:
+            dist = np.abs(d[0] * (seg[:, 1] - points[a, 1]) - d[1] * (seg[:, 0] - points[a, 0])) / norm
+        k = int(np.argmax(dist))
+        if dist[k] > eps:
+            mid = a + 1 + k
+            out.append(mid)
+            stack.append((a, mid))
+            stack.append((mid, b))
+
+
+def _fit_span(points: np.ndarray, tol: float) -> tuple[str, float, float] | None:
+    """Best primitive for an open run of points: (kind, sse, p99) or None."""
+    if len(points) < 3:
+        return None
+    _, _, res = fit_line(points)
+    p99 = float(np.quantile(np.abs(res), 0.99))
+    if p99 <= tol:
+        return "line", float(res @ res), p99
+    if len(points) < 6:
+        return None
+    fit = fit_circle(points, iterations=8)
+    chord = float(np.linalg.norm(points[-1] - points[0]))
+    length = float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+    if fit.radius_mm > 20.0 * max(length, chord, 1e-9):
+        return None
+    p99 = float(np.quantile(np.abs(fit.residuals_mm), 0.99))
+    if p99 <= tol:
+        return "arc", float(fit.residuals_mm @ fit.residuals_mm), p99
+    return None
+
+
+def _turn_deg(points: np.ndarray, idx: list[int], k: int) -> float:
+    n = len(idx)
+    a, b, c = points[idx[(k - 1) % n]], points[idx[k]], points[idx[(k + 1) % n]]
+    u, v = b - a, c - b
+    nu, nv = np.hypot(*u), np.hypot(*v)
+    if nu == 0 or nv == 0:
+        return 0.0
+    return math.degrees(math.acos(float(np.clip(np.dot(u, v) / (nu * nv), -1.0, 1.0))))
+
+
+def fit_primitives(points_mm: np.ndarray, *, tolerance_mm: float, corner_deg: float = 30.0
+                   ) -> list[FittedPrimitive]:
+    """Split a closed ring (N, 2) mm (open, in order) into lines, arcs or one circle.
+
+    Raises
+    ------
+    InvalidValueError
+        Fewer than 8 points.
+    """
+    p = np.asarray(points_mm, dtype=np.float64).reshape(-1, 2)
+    n = len(p)
+    if n < 8:
+        raise InvalidValueError(f"fit_primitives: a ring needs at least 8 points, got {n}")
+    tol = float(tolerance_mm)
+    whole = fit_circle(p)
+    if float(np.quantile(np.abs(whole.residuals_mm), 0.99)) <= tol:
+        return [FittedPrimitive(Circle2D(whole.center_mm, whole.radius_mm), whole.rms_mm,
+                                float(np.abs(whole.residuals_mm).max()), n, 0, n - 1)]
+    # breakpoints on the ring, starting at the point farthest from point 0 and its own farthest
+    start = int(np.argmax(np.linalg.norm(p - p[0], axis=1)))
+    ring = np.roll(p, -start, axis=0)
+    other = int(np.argmax(np.linalg.norm(ring - ring[0], axis=1)))
+    closed = np.vstack([ring, ring[:1]])
+    idx: list[int] = [0, other]
+    _douglas_peucker(closed, 0, other, tol, idx)
+    _douglas_peucker(closed, other, n, tol, idx)
+    idx = sorted(set(idx))
+    corners = [k for k in range(len(idx)) if _turn_deg(ring, idx, k) > corner_deg]
+    if corners:
+        shift = idx[corners[0]]
+        ring = np.roll(ring, -shift, axis=0)
+        start = (start + shift) % n
+        idx = sorted({(i - shift) % n for i in idx})
+        corners = [k for k in range(len(idx)) if _turn_deg(ring, idx, k) > corner_deg]
+    closed = np.vstack([ring, ring[:1]])
+    bounds = [idx[k] for k in corners] if corners else [0]
+    bounds = sorted(set(bounds)) + [n]
+    spans: list[tuple[int, int, str]] = []
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        verts = [a] + [i for i in idx if a < i < b] + [b]
+        spans += _best_chain(closed, verts, tol)
+    if not corners and len(spans) > 2:
+        # no corner fixed the seam: join the first and last spans when one primitive fits both
+        a_last, _, kind_last = spans[-1]
+        _, b_first, kind_first = spans[0]
+        joined = np.vstack([closed[a_last:n], closed[0:b_first + 1]])
+        fit = _fit_span(joined, tol)
+        if fit is not None and fit[0] == kind_last == kind_first:
+            shift = a_last
+            ring = np.roll(ring, -shift, axis=0)
+            closed = np.vstack([ring, ring[:1]])
+            start = (start + shift) % n
+            spans = [(0, b_first + n - shift, kind_first)] + [(a + n - shift, b + n - shift, k) for a, b, k in spans[1:-1]]
+    # spans of a few points are corners rounded by blur and edge location: dropped, their neighbours meet
+    keep = [sp for sp in spans if sp[1] - sp[0] >= _MIN_SPAN_POINTS]
+    spans = keep if len(keep) >= 2 else spans
+    prims = [_make(closed, a, b, kind) for a, b, kind in spans]
+    prims = _join(prims, closed)
+    # report indices into the caller's order
+    return [FittedPrimitive(fp.shape, fp.rms_mm, fp.max_mm, fp.points, (fp.first + start) % n, (fp.last + start) % n)
+            for fp in prims]
+
+
+def _best_chain(closed: np.ndarray, verts: list[int], tol: float) -> list[tuple[int, int, str]]:
+    m = len(verts)
+    inf = (math.inf, math.inf)
+    best: list[tuple[float, float]] = [inf] * m
+    back: list[tuple[int, str]] = [(-1, "")] * m
+    best[0] = (0.0, 0.0)
+    for j in range(1, m):
+        for i in range(j - 1, -1, -1):
+            if best[i] == inf:
+                continue
+            fit = _fit_span(closed[verts[i]:verts[j] + 1], tol)
+            if fit is None:
+                if verts[j] - verts[i] > 4 * max(8, verts[j] - verts[j - 1]) and i < j - 3:
+                    continue
+                continue
+            kind, sse, _ = fit
+            cand = (best[i][0] + 1.0, best[i][1] + sse)
+            if cand < best[j]:
+                best[j] = cand
+                back[j] = (i, kind)
+        if best[j] == inf:  # nothing fits: accept the short segment as a line anyway
+            best[j] = (best[j - 1][0] + 1.0, best[j - 1][1])
+            back[j] = (j - 1, "line")
+    out = []
+    j = m - 1
+    while j > 0:
+        i, kind = back[j]
+        out.append((verts[i], verts[j], kind))
+        j = i
+    return out[::-1]
+
+
+_MIN_SPAN_POINTS = 8
+_TRIM_POINTS = 2
+
+
+def _make(closed: np.ndarray, a: int, b: int, kind: str) -> FittedPrimitive:
+    pts = closed[a:b + 1]
+    if len(pts) > 4 * _TRIM_POINTS + 4:  # end points sit on rounded corners or joins
+        pts = pts[_TRIM_POINTS:len(pts) - _TRIM_POINTS]
+    if kind == "line":
+        m, d, res = fit_line(pts)
+        t0, t1 = float((pts[0] - m) @ d), float((pts[-1] - m) @ d)
+        shape: Primitive = Line2D(m + t0 * d, m + t1 * d)
+    else:
+        fit = fit_circle(pts)
+        res = fit.residuals_mm
+        a0 = math.atan2(*(pts[0] - fit.center_mm)[::-1])
+        a1 = math.atan2(*(pts[-1] - fit.center_mm)[::-1])
+        mid = pts[len(pts) // 2] - fit.center_mm
+        sweep = _sweep(a0, a1, math.atan2(mid[1], mid[0]))
+        shape = Arc2D(fit.center_mm, fit.radius_mm, a0, sweep)
+    return FittedPrimitive(shape, float(np.sqrt(np.mean(res**2))), float(np.abs(res).max()), len(pts), a, b)
+
+
+def _sweep(a0: float, a1: float, amid: float) -> float:
+    """Signed sweep from a0 to a1 passing through amid."""
+    ccw = (a1 - a0) % (2 * math.pi)
+    mid_ccw = (amid - a0) % (2 * math.pi)
+    if ccw == 0:
+        ccw = 2 * math.pi
+    return ccw if mid_ccw <= ccw else ccw - 2 * math.pi
+
+
+def _start(shape: Primitive) -> np.ndarray:
+    return shape.start_mm if isinstance(shape, (Line2D, Arc2D)) else shape.center_mm
+
+
+def _project(shape: Primitive, q: np.ndarray) -> np.ndarray:
+    if isinstance(shape, Line2D):
+        d = shape.end_mm - shape.start_mm
+        d = d / np.linalg.norm(d)
+        return shape.start_mm + ((q - shape.start_mm) @ d) * d
+    v = q - shape.center_mm
+    return shape.center_mm + shape.radius_mm * v / max(np.linalg.norm(v), 1e-12)
+
+
+def _join(prims: list[FittedPrimitive], closed: np.ndarray) -> list[FittedPrimitive]:
+    """Make consecutive primitives share their junction point."""
+    k = len(prims)
+    if k == 0:
+        return prims
+    junctions = []
+    for i in range(k):
+        p, q = prims[i - 1].shape, prims[i].shape
+        x = closed[prims[i].first]
+        point = None
+        if isinstance(p, Line2D) and isinstance(q, Line2D):
+            d1 = (p.end_mm - p.start_mm) / p.length_mm
+            d2 = (q.end_mm - q.start_mm) / q.length_mm
+            A = np.column_stack([d1, -d2])
+            if abs(np.linalg.det(A)) > math.sin(math.radians(5.0)):
+                s1, _ = np.linalg.solve(A, q.start_mm - p.start_mm)
+                point = p.start_mm + s1 * d1
+        if point is None:
+            point = 0.5 * (_project(p, x) + _project(q, x))
+        junctions.append(point)
+    out = []
+    for i, fp in enumerate(prims):
+        a, b = junctions[i], junctions[(i + 1) % k]
+        s = fp.shape
+        if isinstance(s, Line2D):
+            shape: Primitive = Line2D(a, b) if np.linalg.norm(b - a) > 0 else s
+        elif isinstance(s, Arc2D):
+            a0 = math.atan2(a[1] - s.center_mm[1], a[0] - s.center_mm[0])
+            a1 = math.atan2(b[1] - s.center_mm[1], b[0] - s.center_mm[0])
+            amid = s.start_angle_rad + 0.5 * s.sweep_rad
+            sweep = _sweep(a0, a1, amid)
+            shape = Arc2D(s.center_mm, s.radius_mm, a0, sweep) if abs(sweep) > 0 else s
+        else:
+            shape = s
+        out.append(FittedPrimitive(shape, fp.rms_mm, fp.max_mm, fp.points, fp.first, fp.last))
+    return out
+
+
+def sample_primitives(prims: list[FittedPrimitive] | list[Primitive], *, max_chord_mm: float = 0.001,
+                      max_points: int = 720) -> np.ndarray:
+    """The loop the primitives describe as an open ring (M, 2) mm (arcs within ``max_chord_mm`` sagitta)."""
+    out = []
+    for fp in prims:
+        s = fp.shape if isinstance(fp, FittedPrimitive) else fp
+        if isinstance(s, Line2D):
+            out.append(s.start_mm[None, :])
+        elif isinstance(s, Arc2D):
+            out.append(_arc_points(s.center_mm, s.radius_mm, s.start_angle_rad, s.sweep_rad, max_chord_mm,
+                                   max_points)[:-1])
+        else:
+            out.append(_arc_points(s.center_mm, s.radius_mm, 0.0, 2 * math.pi, max_chord_mm, max_points)[:-1])
+    return np.vstack(out)
+
+
+def _arc_points(c: np.ndarray, r: float, a0: float, sweep: float, chord: float, max_points: int) -> np.ndarray:
+    step = 2.0 * math.acos(max(-1.0, 1.0 - chord / r)) if chord < r else math.pi / 2
+    k = int(min(max_points, max(2, math.ceil(abs(sweep) / max(step, 1e-6)))))
+    t = a0 + sweep * np.arange(k + 1) / k
+    return np.column_stack([c[0] + r * np.cos(t), c[1] + r * np.sin(t)])

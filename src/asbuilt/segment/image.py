@@ -1,0 +1,247 @@
+"""Image masks: parts separated from a (textured) background by GrabCut seeded from the image itself.
+
+No rectangle is drawn by hand. The seed is built from what is known to be background: a band along
+the image border (parts must not touch it), the reference (markers, sticker, board) and, on a mat,
+everything outside the markers. The colours of the background region give a robust model (k-means
+centres in Lab); pixels far from every centre are "probably part", the rest "probably background",
+and ``cv2.grabCut`` refines that labelling with its colour models and graph cut. GrabCut runs on a
+reduced copy (about 0.5 MP) for speed: the outline is located afterwards to a fraction of a pixel at
+full resolution (:mod:`asbuilt.profile.outline`), so the mask only has to be right to a few pixels.
+
+Photo quality is checked first (:func:`check_image_quality`): focus from the width of the strongest
+edges, exposure from the share of clipped and of dark pixels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from asbuilt.errors import ImageQualityError, SegmentationError
+
+__all__ = ["ImageQuality", "PartMask", "check_image_quality", "segment_parts"]
+
+
+@dataclass(frozen=True, slots=True)
+class ImageQuality:
+    """``edge_sigma_px``: blur of the sharpest edges; ``clipped_pct``/``dark_pct`` of the pixels."""
+
+    edge_sigma_px: float
+    clipped_pct: float
+    dark_pct: float
+
+    def to_dict(self) -> dict[str, float]:
+        return {"edge_sigma_px": self.edge_sigma_px, "clipped_pct": self.clipped_pct, "dark_pct": self.dark_pct}
+
+
+def check_image_quality(image: np.ndarray, *, max_edge_sigma_px: float = 3.0, max_clipped_pct: float = 25.0,
+                        max_dark_pct: float = 60.0, region: np.ndarray | None = None) -> ImageQuality:
+    """Measure focus and exposure; raise :class:`ImageQualityError` when the photo cannot be measured.
+
+    Focus: at the 0.3 % strongest gradients, the local contrast (max - min over 25 x 25 px) divided by
+    the gradient gives the Gaussian blur sigma of a step edge, ``C / (g sqrt(2 pi))``; the median over
+    those pixels is the photo's edge blur. A sharp photo reads ~1 px.
+    """
+    import cv2
+
+    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+    if gray.dtype != np.uint8:
+        gray = cv2.convertScaleAbs(gray, alpha=255.0 / max(1.0, float(gray.max())))
+    sel = np.ones(gray.shape, bool) if region is None else region
+    clipped = float(100.0 * np.mean((image.reshape(*gray.shape, -1).max(axis=-1) >= 254)[sel]))
+    dark = float(100.0 * np.mean(gray[sel] <= 8))
+    f = gray.astype(np.float32)
+    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    g = np.hypot(gx, gy)
+    kernel = np.ones((25, 25), np.uint8)
+    contrast = cv2.dilate(f, kernel) - cv2.erode(f, kernel)
+    strong = g >= np.quantile(g, 0.997)
+    strong &= (contrast > 20.0) & sel
+    if strong.sum() < 20:
+        sigma = math.inf
+    else:
+        sigma = float(np.median(contrast[strong] / (g[strong] * math.sqrt(2.0 * math.pi))))
+    quality = ImageQuality(sigma, clipped, dark)
+    if clipped > max_clipped_pct:
+        raise ImageQualityError(f"the photo is overexposed: {clipped:.0f} % of the pixels are clipped at white",
+                                hint="lower the exposure or avoid direct glare")
+    if dark > max_dark_pct:
+        raise ImageQualityError(f"the photo is underexposed: {dark:.0f} % of the pixels are black",
+                                hint="add light or raise the exposure")
+    if not sigma <= max_edge_sigma_px:
+        shown = "no sharp edge at all" if not math.isfinite(sigma) else f"edges blurred over ~{sigma:.1f} px (sigma)"
+        raise ImageQualityError(f"the photo is out of focus or shaken: {shown}",
+                                hint="focus on the part, hold the camera still (or use a tripod) and retake")
+    return quality
+
+
+@dataclass(frozen=True, slots=True)
+class PartMask:
+    """One part in the photo: ``mask (H, W) bool`` (holes open), ``bbox_px (x, y, w, h)``, ``area_px``."""
+
+    mask: np.ndarray
+    bbox_px: tuple[int, int, int, int]
+    area_px: int
+
+
+def _polygon_mask(shape: tuple[int, int], polygons: tuple[np.ndarray, ...] | list[np.ndarray], scale: float
+                  ) -> np.ndarray:
+    import cv2
+
+    out = np.zeros(shape, np.uint8)
+    for poly in polygons:
+        cv2.fillPoly(out, [np.rint(np.asarray(poly) * scale).astype(np.int32)], 1)
+    return out.astype(bool)
+
+
+def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | list[np.ndarray] = (),
+                  region_px: np.ndarray | None = None, roi: tuple[int, int, int, int] | None = None,
+                  keep_inside: tuple[np.ndarray, ...] | list[np.ndarray] = (), min_area_frac: float = 2e-4,
+                  work_pixels: int = 500_000, iterations: int = 4, rng: int = 0) -> list[PartMask]:
+    """Masks of the parts in a BGR photo, largest first.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+    exclude_px : polygons (K, 2) px
+        Never part (markers, the reference sticker): background seed.
+    region_px : (K, 2) px, optional
+        Parts lie inside this polygon (the mat inside its markers); outside is background.
+    roi : (x, y, w, h), optional
+        The user's region of interest; outside is background.
+    keep_inside : polygons (K, 2) px
+        Areas that belong to a part when they lie inside one (a sticker on the part's face): filled.
+    min_area_frac : float
+        Smaller blobs (share of the image) are noise.
+    work_pixels : int
+        GrabCut works on a copy of about this many pixels.
+    rng : int
+        Seed of OpenCV's k-means and GrabCut initialisation (deterministic results).
+
+    Raises
+    ------
+    SegmentationError
+        Nothing separates from the background, or a part touches the image border.
+    """
+    import cv2
+
+    h, w = image.shape[:2]
+    scale = min(1.0, math.sqrt(work_pixels / float(h * w)))
+    small = cv2.resize(image, (max(8, round(w * scale)), max(8, round(h * scale))), interpolation=cv2.INTER_AREA) \
+        if scale < 1.0 else image.copy()
+    sh, sw = small.shape[:2]
+    sx, sy = sw / w, sh / h
+    s = 0.5 * (sx + sy)
+    band = max(2, int(0.01 * max(sh, sw)))
+    sure_bg = np.zeros((sh, sw), bool)
+    sure_bg[:band] = sure_bg[-band:] = True
+    sure_bg[:, :band] = sure_bg[:, -band:] = True
+    excluded = _polygon_mask((sh, sw), list(exclude_px), s)
+    sure_bg |= excluded
+    if region_px is not None:
+        inside = _polygon_mask((sh, sw), [region_px], s)
+        inside = cv2.erode(inside.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        sure_bg |= ~inside
+    if roi is not None:
+        x, y, rw, rh = roi
+        if rw <= 0 or rh <= 0 or x >= w or y >= h or x + rw <= 0 or y + rh <= 0:
+            from asbuilt.errors import InputError
+
+            raise InputError(f"--roi {x},{y},{rw},{rh} lies outside the {w} x {h} photo")
+        keep = np.zeros((sh, sw), bool)
+        keep[max(0, int(y * sy)):int(math.ceil((y + rh) * sy)), max(0, int(x * sx)):int(math.ceil((x + rw) * sx))] = True
+        sure_bg |= ~keep
+    lab = cv2.cvtColor(cv2.GaussianBlur(small, (3, 3), 0), cv2.COLOR_BGR2Lab).astype(np.float32)
+    candidates = ~sure_bg
+    if candidates.sum() < 16:
+        raise SegmentationError("no image area is left to look for a part in", hint="check --roi and the reference")
+    # background model: the background region next to the candidate area (the mat's paper, the table)
+    ring = cv2.dilate(candidates.astype(np.uint8), np.ones((31, 31), np.uint8)).astype(bool) & sure_bg & ~excluded
+    if ring.sum() < 50:
+        ring = sure_bg & ~excluded
+    samples = lab[ring]
+    if len(samples) > 20000:
+        samples = samples[np.random.default_rng(rng).choice(len(samples), 20000, replace=False)]
+    k = int(min(6, max(1, len(samples) // 50)))
+    cv2.setRNGSeed(int(rng))
+    _, labels_k, centres = cv2.kmeans(samples, k, None, (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 20, 0.5),
+                                      2, cv2.KMEANS_PP_CENTERS)
+    share = np.bincount(labels_k.ravel(), minlength=k) / len(samples)
+    if (share >= 0.1).any():  # small clusters are parts reaching into the border band, not background
+        samples = samples[share[labels_k.ravel()] >= 0.1]
+        centres = centres[share >= 0.1]
+    dist = np.min(np.linalg.norm(lab[..., None, :] - centres[None, None, :, :], axis=-1), axis=-1)
+    bg_dist = np.min(np.linalg.norm(samples[:, None, :] - centres[None, :, :], axis=-1), axis=-1)
+    threshold = max(12.0, float(np.quantile(bg_dist, 0.99)) * 1.5)
+    probable_fg = candidates & (dist > threshold)
+    if probable_fg.sum() < max(16, min_area_frac * sh * sw):
+        raise SegmentationError("no part stands out from the background",
+                                hint="use a plain background that contrasts with the part, or give --roi x,y,w,h")
+    gc = np.full((sh, sw), cv2.GC_PR_BGD, np.uint8)
+    gc[probable_fg] = cv2.GC_PR_FGD
+    core = cv2.erode(probable_fg.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+    gc[core] = cv2.GC_FGD
+    gc[sure_bg] = cv2.GC_BGD
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    cv2.setRNGSeed(int(rng))
+    cv2.grabCut(small, gc, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+    fg = ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)).astype(np.uint8)
+    fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    full = cv2.resize(fg, (w, h), interpolation=cv2.INTER_LINEAR) > 0 if scale < 1.0 else fg.astype(bool)
+    if keep_inside:
+        full |= _filled_inside(full, keep_inside)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(full.astype(np.uint8), connectivity=8)
+    min_area = max(64, int(min_area_frac * h * w))
+    excl_full = _polygon_mask((h, w), list(exclude_px), 1.0)
+    parts = []
+    for lab_id in range(1, count):
+        area = int(stats[lab_id, cv2.CC_STAT_AREA])
+        if area < min_area:
+            continue
+        m = labels == lab_id
+        if excl_full.any() and (m & excl_full).sum() > 0.5 * area:
+            continue  # the reference itself
+        x, y, bw, bh = (int(v) for v in stats[lab_id, :4])
+        edge = int(math.ceil((band + 1) / s)) + 1
+        if x <= edge or y <= edge or x + bw >= w - edge or y + bh >= h - edge:
+            raise SegmentationError(
+                f"a part touches the image border (at x={x}..{x + bw}, y={y}..{y + bh}): it may be cut off",
+                hint="move the camera back or the part towards the centre so that it is wholly in view",
+            )
+        parts.append(PartMask(_fill_small_holes(m, max(30, int(4e-5 * h * w))), (x, y, bw, bh), area))
+    if not parts:
+        raise SegmentationError("nothing could be separated from the background as a part",
+                                hint="use a background that contrasts with the part, or give --roi x,y,w,h")
+    parts.sort(key=lambda p: -p.area_px)
+    return parts
+
+
+def _filled_inside(mask: np.ndarray, polygons: tuple[np.ndarray, ...] | list[np.ndarray]) -> np.ndarray:
+    """The polygons' areas that are surrounded by the mask (a sticker on the part)."""
+    import cv2
+
+    poly = _polygon_mask(mask.shape, list(polygons), 1.0)
+    grown = cv2.dilate(poly.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    ring = grown & ~poly
+    if ring.sum() and mask[ring].mean() > 0.8:
+        return grown
+    return np.zeros_like(mask)
+
+
+def _fill_small_holes(mask: np.ndarray, min_hole_px: int) -> np.ndarray:
+    import cv2
+
+    inv = (~mask).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+    out = mask.copy()
+    h, w = mask.shape
+    for k in range(1, count):
+        x, y, bw, bh, area = stats[k]
+        touches = x == 0 or y == 0 or x + bw == w or y + bh == h
+        if not touches and area < min_hole_px:
+            out[labels == k] = True
+    return out

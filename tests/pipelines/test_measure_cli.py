@@ -1,0 +1,119 @@
+"""``asbuilt measure`` / ``asbuilt mat`` end to end on a rendered photo, checked with ``check-outputs``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from asbuilt.cli.app import run
+from asbuilt.errors import DetectionError, ImageQualityError, InputError
+
+CHECK_OUTPUTS = Path(__file__).resolve().parents[3] / "shared" / "tools" / "check-outputs"
+
+
+@pytest.fixture(scope="module")
+def measured(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    import cv2
+
+    from asbuilt.synth import PointLight, SensorNoise, photo_gauging_scene, render_photo
+
+    folder = tmp_path_factory.mktemp("measure")
+    scene, cam, layout = photo_gauging_scene(11, (800, 600))
+    scene = dataclasses.replace(scene, lights=(PointLight(cam.center_world_mm, 0.5),))
+    render = render_photo(scene, cam, supersample=4, blur_sigma_px=0.6, noise=SensorNoise(3000.0, 4.0), gamma=2.2,
+                          rng=4)
+    photo = folder / "photo.png"
+    cv2.imwrite(str(photo), render.image)
+    (folder / "mat.json").write_text(json.dumps(layout))
+    (folder / "camera.json").write_text(json.dumps({"camera": cam.intrinsics.to_dict()}))
+    out = folder / "run"
+    code = run(["-q", "measure", str(photo), "--markers", str(folder / "mat.json"), "--calibration",
+                str(folder / "camera.json"), "--thickness", "6", "--out", str(out)])
+    return folder, photo, out, code, scene
+
+
+def test_contract_and_files(measured) -> None:  # type: ignore[no-untyped-def]
+    _, _, out, code, _ = measured
+    assert code == 0
+    for name in ("measurement.json", "profile.dxf", "profile.svg", "part.step", "part.stl", "part.FCMacro",
+                 "part.CATScript", "overlay.png", "report.html"):
+        assert (out / name).stat().st_size > 0, name
+    if CHECK_OUTPUTS.exists():
+        result = subprocess.run([sys.executable, str(CHECK_OUTPUTS), str(out)], capture_output=True, text=True)
+        assert result.returncode == 0, result.stdout + result.stderr
+    m = json.loads((out / "measurement.json").read_text())
+    assert m["schema"] == "asbuilt.measurement/1" and m["scale"]["method"] == "aruco" and m["scale"]["rectified"]
+    assert "sha256" in json.dumps(m["provenance"])
+    assert "https://" not in (out / "report.html").read_text()
+
+
+def test_dimensions_against_truth(measured) -> None:  # type: ignore[no-untyped-def]
+    _, _, out, _, scene = measured
+    m = json.loads((out / "measurement.json").read_text())
+    (obj,) = m["objects"]
+    dims = scene.objects[0].dimensions
+    # 0.37 mm/px here: a quarter pixel on each edge
+    assert abs(obj["bbox"]["width_mm"] - dims["length_mm"]) < 0.1
+    assert abs(obj["bbox"]["height_mm"] - dims["width_mm"]) < 0.1
+    found = sorted(h["circle"]["diameter_mm"] for h in obj["holes"])
+    true = sorted(h["diameter_mm"] for h in dims["holes"])
+    assert len(found) == len(true)
+    np.testing.assert_allclose(found, true, atol=0.25)
+    assert abs(obj["area_mm2"] - dims["area_mm2"]) / dims["area_mm2"] < 5e-3
+
+
+def test_step_matches_profile(measured) -> None:  # type: ignore[no-untyped-def]
+    from asbuilt.io import read_cad
+
+    _, _, out, _, _ = measured
+    m = json.loads((out / "measurement.json").read_text())
+    part = read_cad(out / "part.step")
+    area = m["objects"][0]["area_mm2"]
+    # the face of the extruded fitted profile against the area of the sampled fitted profile
+    assert abs(part.shape.volume / 6.0 - area) / area < 1e-4
+
+
+def test_mat_command(tmp_path: Path) -> None:
+    assert run(["-q", "mat", "--size", "A4", "--out", str(tmp_path / "mat.pdf")]) == 0
+    layout = json.loads((tmp_path / "mat.json").read_text())
+    assert layout["dictionary"] == "DICT_4X4_50" and len(layout["markers"]) == 8
+    assert (tmp_path / "mat.svg").read_text().startswith("<svg")
+
+
+@pytest.mark.parametrize(("make", "code", "message"), [
+    ("no_reference", DetectionError.exit_code, "no ArUco marker"),
+    ("blurred", ImageQualityError.exit_code, "focus"),
+    ("corrupt", InputError.exit_code, "photo.png"),
+    ("bad_reference", InputError.exit_code, "circle:DIAMETER_MM"),
+])
+def test_bad_inputs(measured, tmp_path: Path, make: str, code: int, message: str,  # type: ignore[no-untyped-def]
+                    capsys: pytest.CaptureFixture[str]) -> None:
+    import cv2
+
+    folder, photo, _, _, _ = measured
+    bad = tmp_path / "photo.png"
+    image = cv2.imread(str(photo))
+    ref = ["--markers", str(folder / "mat.json")]
+    if make == "no_reference":
+        cv2.imwrite(str(bad), cv2.GaussianBlur(image, (0, 0), 0.1)[:, :] * 0 + image[300:301, 400:401])
+        noise = np.random.default_rng(0).integers(0, 60, image.shape, dtype=np.uint8)
+        cv2.imwrite(str(bad), cv2.add(cv2.imread(str(bad)), noise))
+    elif make == "blurred":
+        cv2.imwrite(str(bad), cv2.GaussianBlur(image, (0, 0), 6.0))
+    elif make == "corrupt":
+        data = photo.read_bytes()
+        bad.write_bytes(data[: len(data) // 3])
+    else:
+        cv2.imwrite(str(bad), image)
+        ref = ["--reference", "disc:20"]
+    out = tmp_path / "run"
+    assert run(["-q", "measure", str(bad), *ref, "--out", str(out)]) == code
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not out.exists()

@@ -1,0 +1,95 @@
+"""Primitive fitting and dimensions on analytic profiles (exact, noisy, degenerate)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from asbuilt.errors import InvalidValueError
+from asbuilt.geometry.profile import Arc2D, Circle2D, Line2D
+from asbuilt.profile.dimensions import measure_profile
+from asbuilt.profile.fit import fit_circle, fit_primitives, sample_primitives
+
+
+def _rounded_rect(length: float, width: float, r: float, spacing: float) -> np.ndarray:
+    hx, hy = length / 2, width / 2
+    pts = []
+    corners = [((hx - r, -hy + r), -math.pi / 2), ((hx - r, hy - r), 0.0), ((-hx + r, hy - r), math.pi / 2),
+               ((-hx + r, -hy + r), math.pi)]
+    for k, (c, a0) in enumerate(corners):
+        n = max(4, int(r * math.pi / 2 / spacing))
+        t = a0 + np.linspace(0, math.pi / 2, n, endpoint=False)
+        pts.append(np.column_stack([c[0] + r * np.cos(t), c[1] + r * np.sin(t)]))
+        end = np.array([c[0] + r * math.cos(a0 + math.pi / 2), c[1] + r * math.sin(a0 + math.pi / 2)])
+        nxt = corners[(k + 1) % 4]
+        start = np.array([nxt[0][0] + r * math.cos(nxt[1]), nxt[0][1] + r * math.sin(nxt[1])])
+        m = max(2, int(np.linalg.norm(start - end) / spacing))
+        s = np.linspace(0, 1, m, endpoint=False)[:, None]
+        pts.append(end + s * (start - end))
+    return np.vstack(pts)
+
+
+def test_fit_circle_exact() -> None:
+    t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
+    p = np.column_stack([3.0 + 7.5 * np.cos(t), -2.0 + 7.5 * np.sin(t)])
+    f = fit_circle(p)
+    assert abs(f.radius_mm - 7.5) < 1e-9 * 7.5 and np.allclose(f.center_mm, [3, -2], atol=1e-9)
+    with pytest.raises(InvalidValueError):
+        fit_circle(p[:2])
+
+
+def test_noisy_circle_radius_within_noise(rng: np.random.Generator) -> None:
+    n, sigma = 400, 0.01
+    t = rng.uniform(0, 2 * np.pi, n)
+    r = 5.0 + rng.normal(0, sigma, n)
+    f = fit_circle(np.column_stack([r * np.cos(t), r * np.sin(t)]))
+    assert abs(f.radius_mm - 5.0) < 4 * sigma / math.sqrt(n)  # k = 4
+
+
+def test_rounded_rectangle_primitives(rng: np.random.Generator) -> None:
+    pts = _rounded_rect(100.0, 60.0, 10.0, 0.1) + rng.normal(0, 0.005, (1, 2)) * 0
+    noisy = pts + rng.normal(0, 0.004, pts.shape)
+    prims = fit_primitives(noisy, tolerance_mm=0.03)
+    kinds = sorted(p.kind for p in prims)
+    assert kinds == ["arc"] * 4 + ["line"] * 4
+    for p in prims:
+        if isinstance(p.shape, Arc2D):
+            assert abs(p.shape.radius_mm - 10.0) < 0.02
+    ring = sample_primitives(prims)
+    from shapely import Polygon
+
+    area = Polygon(ring).area
+    true = 100 * 60 - (4 - math.pi) * 100
+    # edge noise 0.004 mm over a 300 mm perimeter moves the area by ~1.2 mm^2; allow twice that
+    assert abs(area - true) < 2 * 300 * 0.004
+
+
+def test_rectangle_dimensions_and_holes(rng: np.random.Generator) -> None:
+    s = np.linspace(0, 1, 400, endpoint=False)[:, None]
+    a, b, c, d = np.array([0, 0.0]), np.array([120.0, 0]), np.array([120.0, 80]), np.array([0, 80.0])
+    ring = np.vstack([a + s * (b - a), b + s * (c - b), c + s * (d - c), d + s * (a - d)])
+    angle = 0.3
+    R = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    ring = ring @ R.T + [10, 5]
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    hole = np.column_stack([30 + 4 * np.cos(t), 20 + 4 * np.sin(t)]) @ R.T + [10, 5]
+    hole2 = np.column_stack([90 + 6 * np.cos(t), 60 + 6 * np.sin(t)]) @ R.T + [10, 5]
+    m = measure_profile(ring + rng.normal(0, 0.003, ring.shape), [(hole, None), (hole2, None)])
+    assert abs(m.bbox["width_mm"] - 120) < 0.01 and abs(m.bbox["height_mm"] - 80) < 0.01
+    assert abs(m.bbox["angle_deg"] - math.degrees(angle)) < 0.02
+    assert sorted(p.kind for p in m.primitives) == ["line"] * 4
+    for e in m.edges:
+        assert abs(e["angle_to_next_deg"] - 90.0) < 0.05
+    diam = sorted(2 * h.circle.radius_mm for h in m.holes if h.circle is not None)
+    assert np.allclose(diam, [8.0, 12.0], atol=1e-6)
+    assert abs(m.hole_distances[0]["distance_mm"] - math.hypot(60, 40)) < 1e-6
+    assert abs(m.area_mm2 - (9600 - math.pi * (16 + 36))) < 0.5
+    assert isinstance(m.holes[0].primitives[0].shape, Circle2D)
+    assert all(isinstance(p.shape, Line2D) for p in m.primitives)
+
+
+def test_degenerate_rings() -> None:
+    with pytest.raises(InvalidValueError):
+        fit_primitives(np.zeros((5, 2)), tolerance_mm=0.05)
