@@ -49,7 +49,8 @@ def test_dxf_reimport_area(tmp_path: Path) -> None:
         (cx, cy), r = (e.dxf.center.x, e.dxf.center.y), e.dxf.radius
         a0, a1 = math.radians(e.dxf.start_angle), math.radians(e.dxf.end_angle)
         a1 = a1 if a1 > a0 else a1 + 2 * math.pi
-        area += 0.5 * (r * r * (a1 - a0) + r * (cx * (math.sin(a1) - math.sin(a0)) - cy * (math.cos(a1) - math.cos(a0))))
+        chord = cx * (math.sin(a1) - math.sin(a0)) - cy * (math.cos(a1) - math.cos(a0))
+        area += 0.5 * (r * r * (a1 - a0) + r * chord)
     c = next(iter(msp.query("CIRCLE")))
     area -= math.pi * c.dxf.radius**2
     assert abs(area - AREA) / AREA < 1e-6

@@ -48,7 +48,7 @@ def test_mat_files_have_true_size() -> None:
 
 
 def test_aruco_mapping_matches_truth(mat_photo) -> None:  # type: ignore[no-untyped-def]
-    scene, cam, layout, render = mat_photo
+    _scene, cam, layout, render = mat_photo
     ref, notes = marker_mapping(render.image, MatLayout.from_dict(layout), intrinsics=cam.intrinsics)
     assert notes == [] and ref.mapping.rectified and len(ref.exclude_px) == 8
     # two table points 200 mm apart: their distance through the mapping

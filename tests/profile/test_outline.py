@@ -22,7 +22,7 @@ def test_disc_edge_subpixel(blur: float, rng: np.random.Generator) -> None:
     image = np.clip(np.rint(255 * np.clip(lin, 0, 1) ** (1 / 2.2)), 0, 255).astype(np.uint8)
     mask = np.zeros((h, w), np.uint8)
     cv2.circle(mask, (int(cx), int(cy)), int(r) - 1, 1, -1)  # a mask a pixel or two off
-    (outer, holes), = trace_regions(mask.astype(bool))
+    (outer, _holes), = trace_regions(mask.astype(bool))
     pts, normals, ok = refine_ring(linear_gray(image), outer, inside_mask=mask.astype(bool), search_px=4)
     assert ok.mean() > 0.95
     f = fit_circle(pts[ok])

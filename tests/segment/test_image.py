@@ -49,7 +49,7 @@ def test_segmentation_finds_the_plate(photo) -> None:  # type: ignore[no-untyped
 
 def test_part_at_border_and_nothing_to_segment(rng: np.random.Generator) -> None:
     image = np.full((200, 300, 3), 200, np.uint8) + rng.integers(0, 4, (200, 300, 3), dtype=np.uint8)
-    with pytest.raises(SegmentationError, match="nothing|stands out"):
+    with pytest.raises(SegmentationError, match=r"nothing|stands out"):
         segment_parts(image)
     image[60:140, 0:120] = (60, 70, 80)
     with pytest.raises(SegmentationError, match="border"):

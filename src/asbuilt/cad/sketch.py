@@ -146,7 +146,8 @@ def catia_macro(outline: Sequence[Primitive], holes: Sequence[Sequence[Primitive
             k += 1
             if isinstance(p, Circle2D):
                 c = p.center_mm
-                body.append(f"Set c{k} = factory2D1.CreateClosedCircle({c[0]:.6f}, {c[1]:.6f}, {float(p.radius_mm):.6f})")
+                r = float(p.radius_mm)
+                body.append(f"Set c{k} = factory2D1.CreateClosedCircle({c[0]:.6f}, {c[1]:.6f}, {r:.6f})")
             elif isinstance(p, Arc2D):
                 c = p.center_mm
                 s, e = p.start_angle_rad, p.start_angle_rad + p.sweep_rad

@@ -74,7 +74,8 @@ class BoardSpec:
 
         from asbuilt.synth.markers import aruco_dictionary
 
-        return cv2.aruco.CharucoBoard(self.squares, self.square_mm, self.marker_mm, aruco_dictionary(self.dictionary))
+        return cv2.aruco.CharucoBoard(self.squares, self.square_mm, float(self.marker_mm or 0.0),
+                                      aruco_dictionary(self.dictionary))
 
     @property
     def height_mm(self) -> float:

@@ -145,7 +145,8 @@ class PlaneMapping:
 
 
 def camera_center_from_homography(ref_from_px: np.ndarray, intrinsics: CameraIntrinsics | None, width: int,
-                                  height: int, *, default_hfov_deg: float = 55.0) -> tuple[np.ndarray, bool, str | None]:
+                                  height: int, *, default_hfov_deg: float = 55.0
+                                  ) -> tuple[np.ndarray, bool, str | None]:
     """Camera centre in the reference-plane frame from the plane homography.
 
     With intrinsics the pose is exact (``K^-1 H`` = ``[r1 r2 t]`` up to scale). Without, the focal

@@ -18,7 +18,7 @@ def _parse_roi(text: str | None) -> tuple[int, int, int, int] | None:
     if text is None:
         return None
     try:
-        x, y, w, h = (int(round(float(v))) for v in text.split(","))
+        x, y, w, h = (round(float(v)) for v in text.split(","))
     except ValueError:
         raise InputError(f"--roi {text!r}: expected x,y,w,h in pixels") from None
     if w <= 0 or h <= 0:
@@ -41,7 +41,9 @@ def measure_command(
     calibration: Annotated[
         Path | None, typer.Option("--calibration", help="camera.json from `asbuilt calibrate camera`.")
     ] = None,
-    thickness: Annotated[float | None, typer.Option("--thickness", help="Part thickness in mm (solid, heights).")] = None,
+    thickness: Annotated[
+        float | None, typer.Option("--thickness", help="Part thickness in mm (solid, heights).")
+    ] = None,
     roi: Annotated[str | None, typer.Option("--roi", help="x,y,w,h: look for parts only there (pixels).")] = None,
     tolerance: Annotated[
         float | None, typer.Option("--tolerance", help="Chord tolerance of the fitted primitives, mm.")

@@ -31,7 +31,7 @@ class MeasurementModel(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
-    schema_: Literal["asbuilt.measurement/1"] = Field(SCHEMA, alias="schema")
+    schema_: Literal["asbuilt.measurement/1"] = Field("asbuilt.measurement/1", alias="schema")
     scale: dict[str, Any] = Field(description="method, mm_per_px, rectified, uncertainty_mm_per_px, mapping details")
     objects: list[dict[str, Any]] = Field(description="measured parts (never the reference)")
     images: list[dict[str, Any]] = Field(description="per photo: file, size, quality, scale")
@@ -183,7 +183,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
     parts = segment_parts(image, exclude_px=ref.exclude_px, region_px=ref.region_px, roi=roi,
                           keep_inside=keep_inside)
     if circle is not None:
-        on_part = any(p_.mask[int(round(circle.center_px[1])), int(round(circle.center_px[0]))] for p_ in parts)
+        on_part = any(p_.mask[round(circle.center_px[1]), round(circle.center_px[0])] for p_ in parts)
         if on_part and t > 0:
             ref = _with_reference_height(ref, t)
         elif on_part:
@@ -204,7 +204,8 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
             if len(o.points_px) < 16:
                 continue
             mm, _ = ring_to_mm(o.points_px, o.normals, ref.mapping, t)
-            hole_mm = [ring_to_mm(hr.points_px, hr.normals, ref.mapping, t) for hr in hs if len(hr.points_px) >= 12]
+            hole_mm: list[tuple[np.ndarray, np.ndarray | None]] = [
+                ring_to_mm(hr.points_px, hr.normals, ref.mapping, t) for hr in hs if len(hr.points_px) >= 12]
             objects.append(measure_profile(mm, hole_mm, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel))
             rings_px.append((o.points_px, [hr.points_px for hr in hs if len(hr.points_px) >= 12]))
     if not objects:
@@ -254,7 +255,9 @@ def measure_photos(paths: list[str | Path], spec: ReferenceSpec, *, calibration:
                                      tolerance_mm=tolerance_mm))
         if progress is not None:
             progress(i + 1, len(paths))
-    objects, images, warnings = [], [], []
+    objects: list[dict[str, Any]] = []
+    images: list[dict[str, Any]] = []
+    warnings: list[str] = []
     for r in results:
         images.append({"file": r.path.name, "size": [int(r.image.shape[1]), int(r.image.shape[0])],
                        "quality": r.quality, "scale": r.reference.mapping.to_dict(), "objects": len(r.objects)})

@@ -16,6 +16,7 @@ so the segmentation is written here:
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -188,7 +189,7 @@ def fit_primitives(points_mm: np.ndarray, *, tolerance_mm: float, corner_deg: fl
     bounds = [idx[k] for k in corners] if corners else [0]
     bounds = sorted(set(bounds)) + [n]
     spans: list[tuple[int, int, str]] = []
-    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+    for a, b in itertools.pairwise(bounds):
         verts = [a] + [i for i in idx if a < i < b] + [b]
         spans += _best_chain(closed, verts, tol)
     if not corners and len(spans) > 2:
@@ -202,7 +203,8 @@ def fit_primitives(points_mm: np.ndarray, *, tolerance_mm: float, corner_deg: fl
             ring = np.roll(ring, -shift, axis=0)
             closed = np.vstack([ring, ring[:1]])
             start = (start + shift) % n
-            spans = [(0, b_first + n - shift, kind_first)] + [(a + n - shift, b + n - shift, k) for a, b, k in spans[1:-1]]
+            spans = [(0, b_first + n - shift, kind_first)] + [(a + n - shift, b + n - shift, k)
+                                                              for a, b, k in spans[1:-1]]
     # spans of a few points are corners rounded by blur and edge location: dropped, their neighbours meet
     keep = [sp for sp in spans if sp[1] - sp[0] >= _MIN_SPAN_POINTS]
     spans = keep if len(keep) >= 2 else spans

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Ring", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray", "refine_ring", "subpixel_rings", "trace_regions"]
+__all__ = ["Ring", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray", "refine_ring",
+           "subpixel_rings", "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 
@@ -68,7 +69,7 @@ def _resample_closed(points: np.ndarray, spacing: float) -> np.ndarray:
     total = s[-1]
     if total <= 0:
         return points.copy()
-    n = max(8, int(round(total / spacing)))
+    n = max(8, round(total / spacing))
     t = np.arange(n) * (total / n)
     return np.column_stack([np.interp(t, s, ring[:, 0]), np.interp(t, s, ring[:, 1])])
 
@@ -170,8 +171,8 @@ def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brigh
     pts = pts + 0.5 * nrm  # boundary pixel centres lie half a pixel inside the region's edge
     step = 0.25
     offsets = np.arange(-search_px, search_px + step / 2, step)
-    plateau = max(2, int(round(1.0 / step)))
-    shift, contrast, _ = _crossings(_profiles(channel, pts, nrm, offsets), offsets, plateau, min_contrast)
+    plateau = max(2, round(1.0 / step))
+    shift, _contrast, _ = _crossings(_profiles(channel, pts, nrm, offsets), offsets, plateau, min_contrast)
     ok = np.isfinite(shift) & (np.abs(np.nan_to_num(shift)) < search_px - 1.0)
     pts = pts + np.where(ok, shift, 0.0)[:, None] * nrm
     # second pass, centred on the first estimate, shorter window
@@ -189,7 +190,7 @@ def edge_points_along(channel: np.ndarray, points: np.ndarray, normals: np.ndarr
                       min_contrast: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
     """Move points onto the edge along given unit normals (two passes as :func:`refine_ring`); (points, ok)."""
     step = 0.25
-    plateau = max(2, int(round(1.0 / step)))
+    plateau = max(2, round(1.0 / step))
     offsets = np.arange(-search_px, search_px + step / 2, step)
     shift, _, _ = _crossings(_profiles(channel, points, normals, offsets), offsets, plateau, min_contrast)
     ok = np.isfinite(shift) & (np.abs(np.nan_to_num(shift)) < search_px - 0.75)

@@ -152,7 +152,7 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
 
             raise InputError(f"--roi {x},{y},{rw},{rh} lies outside the {w} x {h} photo")
         keep = np.zeros((sh, sw), bool)
-        keep[max(0, int(y * sy)):int(math.ceil((y + rh) * sy)), max(0, int(x * sx)):int(math.ceil((x + rw) * sx))] = True
+        keep[max(0, int(y * sy)):math.ceil((y + rh) * sy), max(0, int(x * sx)):math.ceil((x + rw) * sx)] = True
         sure_bg |= ~keep
     lab = cv2.cvtColor(cv2.GaussianBlur(small, (3, 3), 0), cv2.COLOR_BGR2Lab).astype(np.float32)
     candidates = ~sure_bg
@@ -187,7 +187,7 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     gc[sure_bg] = cv2.GC_BGD
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     cv2.setRNGSeed(int(rng))
-    cv2.grabCut(small, gc, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+    cv2.grabCut(small, gc, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)  # type: ignore[call-overload]
     fg = ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)).astype(np.uint8)
     fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
@@ -206,7 +206,7 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
         if excl_full.any() and (m & excl_full).sum() > 0.5 * area:
             continue  # the reference itself
         x, y, bw, bh = (int(v) for v in stats[lab_id, :4])
-        edge = int(math.ceil((band + 1) / s)) + 1
+        edge = math.ceil((band + 1) / s) + 1
         if x <= edge or y <= edge or x + bw >= w - edge or y + bh >= h - edge:
             raise SegmentationError(
                 f"a part touches the image border (at x={x}..{x + bw}, y={y}..{y + bh}): it may be cut off",
