@@ -175,3 +175,26 @@ def test_calibrate_command_writes_calib_json(tmp_path: Path) -> None:
     assert run(["-q", "sl", "calibrate", *folders[:2], "--board", "checker:9x7:18", "--out",
                 str(tmp_path / "c2.json")]) == DetectionError.exit_code
     assert not (tmp_path / "c2.json").exists()
+
+
+def test_static_grid_reconstruction(tmp_path: Path) -> None:
+    rigs = _rigs()
+    rig = rigs.block_rig()
+    patterns = tmp_path / "patterns"
+    assert run(["-q", "sl", "patterns", "--projector", "256x160", "--kind", "grid", "--grid", "16",
+                "--out", str(patterns)]) == 0
+    from asbuilt.scan.structured_light.capture import read_manifest
+
+    seq = read_manifest(patterns)
+    capture = tmp_path / "capture"
+    _write_capture(capture, rig, seq, grayscale=True)
+    calib = tmp_path / "calib.json"
+    calib.write_text(json.dumps(rigs.truth_calibration(rig).to_dict()))
+    out = tmp_path / "scan"
+    assert run(["-q", "sl", "reconstruct", str(capture), "--calibration", str(calib), "--out", str(out)]) == 0
+    report = json.loads((out / "reconstruction.json").read_text())
+    assert report["decode"]["method"]["decoding"] == "static grid"
+    assert report["counts"]["points"] > 80 and report["mesh"]["faces"] > 100
+    if CHECK_OUTPUTS.exists():
+        result = subprocess.run([sys.executable, str(CHECK_OUTPUTS), str(out)], capture_output=True, text=True)
+        assert result.returncode == 0, result.stdout + result.stderr

@@ -76,3 +76,15 @@ def board_setups(distortion: bool = False, views: int = 4, supersample: int = 3)
                       table=None, markers=(board,))
         out.append(prepare_capture(scene, camera, projector, supersample=supersample))
     return camera, projector, out
+
+
+@cache
+def block_rig() -> Rig:
+    """A 80 x 60 x 12 mm block in the middle of a grey table (for the static grid: its anchor lands on the block)."""
+    from asbuilt.synth import box
+
+    camera, projector = rig_cameras()
+    scene = Scene((SceneObject.from_part(box(80.0, 60.0, 12.0), Rigid3.from_rotvec([0.0, 0.0, 0.2], [5.0, 0.0, 0.0]),
+                                         material=Material(np.array([0.7, 0.7, 0.7]))),),
+                  table=Table(Material(np.array([0.6, 0.6, 0.6]))))
+    return Rig(camera, projector, prepare_capture(scene, camera, projector, supersample=3), scene)

@@ -96,7 +96,8 @@ class SlReconstruction:
         NaN where no point.
     valid : (H, W) bool
         Pixels with a kept point.
-    decoded : Decoded
+    decoded : Decoded or None
+        None for the static-grid method.
     """
 
     report: ReconstructionModel
@@ -105,7 +106,7 @@ class SlReconstruction:
     watertight: Mesh | None
     depth_mm: np.ndarray
     valid: np.ndarray
-    decoded: Decoded
+    decoded: Decoded | None
 
 
 def read_calibration(path: str | Path) -> ProCamCalibration:
@@ -201,6 +202,9 @@ def reconstruct(
             progress(_STEPS.index(name) + 1, len(_STEPS))
 
     calibration.check_sizes(capture.camera_size, capture.sequence.size, where=where)
+    if capture.sequence.find("grid"):
+        return _reconstruct_grid(capture, calibration, start=start, progress=progress, inputs=inputs,
+                                 extra_options=extra_options)
     warnings: list[str] = []
     opt = decode_options or DecodeOptions()
     with warnings_module.catch_warnings(record=True) as caught:
@@ -290,6 +294,67 @@ def reconstruct(
                               timings=timings),
     ))
     return SlReconstruction(report, cloud, mesh, water, depth, keep, decoded)
+
+
+def _reconstruct_grid(capture: Capture, calibration: ProCamCalibration, *, start: float,
+                      progress: Callable[[int, int], None] | None, inputs: dict[str, Path] | None,
+                      extra_options: dict[str, Any] | None) -> SlReconstruction:
+    """The source's static-grid method (:mod:`asbuilt.scan.structured_light.grid`): corners, not pixels."""
+    from asbuilt.report.provenance import provenance
+    from asbuilt.scan.structured_light.grid import scan_grid
+
+    t = time.perf_counter()
+    grid = scan_grid(capture, calibration)
+    timings = {"decoding": round(time.perf_counter() - t, 4)}
+    if progress is not None:
+        progress(len(_STEPS), len(_STEPS))
+    w, h = capture.camera_size
+    px = np.clip(np.rint(grid.camera_px).astype(np.int64), 0, [w - 1, h - 1])
+    valid = np.zeros((h, w), dtype=bool)
+    valid[px[:, 1], px[:, 0]] = True
+    depth = np.full((h, w), np.nan)
+    depth[px[:, 1], px[:, 0]] = grid.points_mm[:, 2]
+    white = capture.image("white")
+    grey = np.clip(white[px[:, 1], px[:, 0]].astype(np.float64) / capture.full_scale * 255.0, 0, 255).astype(np.uint8)
+    colors = np.repeat(grey[:, None], 3, axis=1) if capture.color is None else \
+        capture.color[px[:, 1], px[:, 0], ::-1]
+    fields = {"pixel_x": grid.camera_px[:, 0], "pixel_y": grid.camera_px[:, 1],
+              "lattice_i": grid.lattice[:, 0].astype(np.float64), "lattice_j": grid.lattice[:, 1].astype(np.float64),
+              "ray_gap_mm": grid.gap_mm}
+    cloud = PointCloud(grid.points_mm, colors=colors, fields=fields)
+    mesh = Mesh(grid.mesh.vertices_mm, grid.mesh.faces, np.ascontiguousarray(colors))
+    warnings = []
+    if len(grid.points_mm) < 0.5 * grid.corners_found:
+        warnings.append(f"only {len(grid.points_mm)} of {grid.corners_found} grid corners could be numbered from the "
+                        "anchor: the walk stops at depth edges (a single grid cannot tell which line is which "
+                        "across them); use Gray code for such parts")
+    max_depth = float(np.nanmax(depth))
+    scale = max(10.0 ** math.ceil(math.log10(max(max_depth, 1e-9) / 65000.0)), 0.001)
+    options = {"method": "static grid", **(extra_options or {})}
+    entry = capture.sequence.entries[capture.sequence.find("grid")[0]]
+    report = ReconstructionModel.model_validate(dict(
+        frame="camera",
+        counts={"pixels": w * h, "decoded": grid.corners_found, "triangulated": len(grid.points_mm),
+                "points": len(grid.points_mm), "removed_grid_outliers": 0, "removed_statistical_outliers": 0},
+        coverage=len(grid.points_mm) / (w * h),
+        decode={"method": {"decoding": "static grid", "grid_px": entry.grid_px,
+                           "grid_origin": list(entry.grid_origin)},
+                "corners_found": grid.corners_found, "corners_indexed": len(grid.points_mm),
+                "projector_size": list(capture.sequence.size), "camera_size": [w, h],
+                "images": len(capture.images)},
+        triangulation={"method": "ray-ray (grid corners)", "median_ray_gap_mm": float(np.median(grid.gap_mm)),
+                       "depth_range_mm": [float(np.nanmin(depth)), max_depth]},
+        mesh={"kind": "lattice grid (shortest diagonal)", "vertices": len(mesh.vertices_mm),
+              "faces": len(mesh.faces), "watertight": None},
+        depth_image={"file": "depth.png", "scale_mm": scale, "invalid_value": 0},
+        calibration={"rms_px": dict(calibration.rms_px), "baseline_mm": calibration.baseline_mm,
+                     "camera_size": list(calibration.camera.size),
+                     "projector_size": list(calibration.projector.size)},
+        timings_s=timings, files=[], warnings=warnings,
+        provenance=provenance(inputs=inputs or {}, options=options, seconds=time.perf_counter() - start,
+                              timings=timings),
+    ))
+    return SlReconstruction(report, cloud, mesh, None, depth, valid, None)
 
 
 def reconstruct_folder(

@@ -27,7 +27,15 @@ from asbuilt.frames import Rigid3
 from asbuilt.geometry.camera import CameraIntrinsics
 from asbuilt.scan.structured_light.decode import Decoded
 
-__all__ = ["CALIBRATION_SCHEMA", "ProCamCalibration", "Triangulation", "grid_outlier_mask", "pixel_rays", "triangulate"]
+__all__ = [
+    "CALIBRATION_SCHEMA",
+    "ProCamCalibration",
+    "Triangulation",
+    "grid_outlier_mask",
+    "pixel_rays",
+    "triangulate",
+    "triangulate_pairs",
+]
 
 CALIBRATION_SCHEMA = "asbuilt.sl.calibration/1"
 
@@ -257,3 +265,29 @@ def grid_outlier_mask(points_mm: np.ndarray, valid: np.ndarray, *, focal_px: flo
                 near = np.linalg.norm(q - P, axis=2) <= limit
             count += near
     return ok & (count >= min_neighbors)
+
+
+def triangulate_pairs(camera_px: np.ndarray, projector_px: np.ndarray,
+                      calibration: ProCamCalibration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ray–ray triangulation of matched pixels: ``(points_mm (N, 3) camera frame, gap_mm (N,), angle_rad (N,))``.
+
+    Each point is the one on the camera pixel's ray closest to the projector pixel's ray.
+    """
+    cam = np.asarray(camera_px, dtype=np.float64).reshape(-1, 2)
+    prj = np.asarray(projector_px, dtype=np.float64).reshape(-1, 2)
+    r = pixel_rays(calibration.camera, cam)
+    T = calibration.projector_from_camera
+    d = pixel_rays(calibration.projector, prj) @ T.rotation  # R^T q per row
+    c = -T.rotation.T @ T.translation_mm
+    a = np.einsum("ij,ij->i", r, r)
+    b = np.einsum("ij,ij->i", r, d)
+    cc = np.einsum("ij,ij->i", d, d)
+    rc, dc = r @ c, d @ c
+    den = a * cc - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (rc * cc - b * dc) / den
+        u = (b * rc - a * dc) / den
+        p = r * s[:, None]
+        gap = np.linalg.norm(p - (c[None, :] + d * u[:, None]), axis=1)
+        angle = np.arccos(np.clip(b / np.sqrt(a * cc), -1.0, 1.0))
+    return p, gap, angle
