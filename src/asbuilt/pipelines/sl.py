@@ -31,6 +31,7 @@ from asbuilt.scan.structured_light.patterns import PatternSequence
 from asbuilt.scan.structured_light.triangulate import (
     ProCamCalibration,
     grid_outlier_mask,
+    incidence_cosines,
     triangulate,
 )
 
@@ -158,6 +159,7 @@ def reconstruct(
     watertight: bool = False,
     poisson_depth: int = 9,
     max_edge_factor: float = 6.0,
+    min_incidence_cos: float = 0.3,
     progress: Callable[[int, int], None] | None = None,
     inputs: dict[str, Path] | None = None,
     extra_options: dict[str, Any] | None = None,
@@ -181,6 +183,9 @@ def reconstruct(
         Also build a Poisson surface of ``poisson_depth``.
     max_edge_factor : float
         Grid mesh and neighbour filter: longest edge in pixel footprints.
+    min_incidence_cos : float
+        With filtering, drop points seen or lit at grazing incidence (cosine of the angle between the
+        grid normal and the camera or projector ray below this; 0 keeps all).
     inputs : dict, optional
         Files read (role -> path) for the provenance.
     where : str
@@ -218,7 +223,13 @@ def reconstruct(
     keep = tri.valid.copy()
     removed_grid = removed_stat = 0
     if filter_outliers and keep.any():
-        grid_keep = grid_outlier_mask(tri.points_mm, keep, focal_px=focal, max_edge_factor=max_edge_factor)
+        # 7 of 8 close neighbours: also drops the outermost ring of each region (mixed pixels at edges)
+        grid_keep = grid_outlier_mask(tri.points_mm, keep, focal_px=focal, max_edge_factor=max_edge_factor,
+                                      min_neighbors=7)
+        if min_incidence_cos > 0:
+            cam_cos, prj_cos = incidence_cosines(tri.points_mm, calibration)
+            with np.errstate(invalid="ignore"):
+                grid_keep &= ~((cam_cos < min_incidence_cos) | (prj_cos < min_incidence_cos))
         removed_grid = int(keep.sum() - grid_keep.sum())
         keep = grid_keep
         rows, cols = np.nonzero(keep)
@@ -265,6 +276,7 @@ def reconstruct(
     gaps = tri.ray_gap_mm[keep]
     options = {"decode": opt.to_dict(), "filter_outliers": filter_outliers,
                "statistical_filter": statistical_filter, "watertight": watertight,
+               "min_incidence_cos": min_incidence_cos,
                "poisson_depth": poisson_depth, "max_edge_factor": max_edge_factor, **(extra_options or {})}
     report = ReconstructionModel.model_validate(dict(
         frame="camera",

@@ -32,6 +32,7 @@ __all__ = [
     "ProCamCalibration",
     "Triangulation",
     "grid_outlier_mask",
+    "incidence_cosines",
     "pixel_rays",
     "triangulate",
     "triangulate_pairs",
@@ -153,8 +154,9 @@ def triangulate(decoded: Decoded, calibration: ProCamCalibration, *, min_angle_d
     min_angle_deg : float
         Points whose rays meet at a smaller angle are dropped (depth is ill-conditioned there).
     max_gap_mm : float, optional
-        Ray–ray only: drop points whose rays pass farther apart (default: 2 projector pixels'
-        footprint at the point's depth).
+        Ray–ray only: drop points whose rays pass farther apart (default: half a projector pixel's
+        footprint at the point's depth; the median gap is ~0.05 px, mixed pixels at edges reach
+        several pixels).
     """
     h, w = decoded.shape
     calibration.check_sizes((w, h), decoded.projector_size, where="decoded capture")
@@ -221,7 +223,7 @@ def triangulate(decoded: Decoded, calibration: ProCamCalibration, *, min_angle_d
     angle = np.arccos(np.clip(cosang, -1.0, 1.0))
     ok = np.isfinite(pz) & (pz > 0) & (angle >= np.radians(min_angle_deg))
     if method == "ray-ray":
-        limit = (2.0 * pz / proj.K[0, 0]) if max_gap_mm is None else np.full(len(pz), float(max_gap_mm))
+        limit = (0.5 * pz / proj.K[0, 0]) if max_gap_mm is None else np.full(len(pz), float(max_gap_mm))
         ok &= gap <= np.maximum(limit, 1e-9)
     rr, cc_ = rows[ok], cols[ok]
     points = np.full((h, w, 3), np.nan)
@@ -291,3 +293,25 @@ def triangulate_pairs(camera_px: np.ndarray, projector_px: np.ndarray,
         gap = np.linalg.norm(p - (c[None, :] + d * u[:, None]), axis=1)
         angle = np.arccos(np.clip(b / np.sqrt(a * cc), -1.0, 1.0))
     return p, gap, angle
+
+
+def incidence_cosines(points_mm: np.ndarray, calibration: ProCamCalibration) -> tuple[np.ndarray, np.ndarray]:
+    """Cosines of the angles between the surface normal and the camera / projector rays, (H, W) each.
+
+    Normals come from the pixel grid (cross product of central differences), NaN where a neighbour is
+    missing. At grazing incidence the projected pattern is smeared across the surface and the phase is
+    biased (~0.1 mm at cos < 0.3 on the benchmark rig), so such points can be dropped.
+    """
+    P = np.asarray(points_mm, dtype=np.float64)
+    du = np.full_like(P, np.nan)
+    dv = np.full_like(P, np.nan)
+    du[:, 1:-1] = P[:, 2:] - P[:, :-2]
+    dv[1:-1] = P[2:] - P[:-2]
+    n = np.cross(du, dv)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n /= np.linalg.norm(n, axis=2, keepdims=True)
+        view = -P / np.linalg.norm(P, axis=2, keepdims=True)
+        c = -calibration.projector_from_camera.rotation.T @ calibration.projector_from_camera.translation_mm
+        to_projector = c - P
+        to_projector /= np.linalg.norm(to_projector, axis=2, keepdims=True)
+    return np.abs(np.einsum("ijk,ijk->ij", n, view)), np.abs(np.einsum("ijk,ijk->ij", n, to_projector))
