@@ -14,7 +14,10 @@ outliers. For each trial: the pose error (largest displacement of a part point b
 and the true pose; symmetric parts are judged on deviations only), the per-point deviation error
 |measured − true| (p99 over the part points kept, the points next to sharp CAD edges left out, see
 ``asbuilt.synth.scan``), the share of part points kept and of the rest excluded, and the time.
-A trial succeeds when its p99 error is within 0.005 mm (noiseless) or 3 noise sigmas (noisy).
+A trial succeeds when its p99 error is within 0.005 mm (noiseless) or 3 noise sigmas (noisy). For
+scans with a global defect (warp, shrinkage) the error is judged after removing the deviation field
+of the small rigid motion between the design pose and the best fit (see ``_evaluate``); both
+numbers are in the results.
 
 The scans of STEP parts are cast on a tessellation much finer than the inspection's (0.0005 mm
 chord for the block, 0.002 mm for the NIST part), so the truth is off the exact surface by at most
@@ -105,7 +108,8 @@ def _scenario(name: str, seed: int, mesh: Any) -> dict[str, Any]:
     return options
 
 
-def _evaluate(scan: Any, found_cad_from_scan: np.ndarray, deviation: np.ndarray, bound: float) -> dict[str, Any]:
+def _evaluate(scan: Any, found_cad_from_scan: np.ndarray, deviation: np.ndarray, bound: float,
+              global_defect: bool = False) -> dict[str, Any]:
     from asbuilt.synth.scan import LABEL_PART
 
     part = scan.label == LABEL_PART
@@ -115,12 +119,25 @@ def _evaluate(scan: Any, found_cad_from_scan: np.ndarray, deviation: np.ndarray,
     rel = found_cad_from_scan[:3, :3] @ true_pose[:3, :3].T
     angle = math.degrees(math.acos(float(np.clip((np.trace(rel) - 1.0) / 2.0, -1.0, 1.0))))
     measured = part & np.isfinite(deviation) & ~scan.near_edge
-    error = np.abs(deviation[measured] - scan.true_deviation_mm[measured])
+    difference = deviation[measured] - scan.true_deviation_mm[measured]
+    error = np.abs(difference)
     p99 = float(np.percentile(error, 99)) if error.size else float("inf")
+    rigid_p99 = p99
+    if global_defect and error.size > 6:
+        # A best fit absorbs the rigid part of a warp (and shifts a shrunk part that is seen from one
+        # side only), so the designed deviations, given in the design pose, differ from any best-fit
+        # measurement by the deviation field of a small rigid motion: n . (w x p + t). That field is
+        # fitted (least squares, 6 parameters) and removed; what remains is the measurement error.
+        p_cad = (np.column_stack([scan.points_mm[measured], np.ones(measured.sum())]) @ true_pose.T)[:, :3]
+        n = scan.true_normal[measured]
+        J = np.column_stack([np.cross(p_cad - p_cad.mean(axis=0), n), n])
+        motion, *_ = np.linalg.lstsq(J, difference, rcond=None)
+        rigid_p99 = float(np.percentile(np.abs(difference - J @ motion), 99))
     kept = np.isfinite(deviation)
     return {"pose_error_mm": pose_error, "rotation_error_deg": angle, "dev_error_p99_mm": p99,
+            "dev_error_p99_after_rigid_mm": rigid_p99, "success": bool(rigid_p99 <= bound),
             "part_kept_pct": 100.0 * float(kept[part].mean()),
-            "clutter_excluded_pct": 100.0 * float((~kept[~part]).mean()), "success": bool(p99 <= bound)}
+            "clutter_excluded_pct": 100.0 * float((~kept[~part]).mean())}
 
 
 # --------------------------------------------------------------------------- the Open3D baseline
@@ -198,12 +215,14 @@ def _trials() -> list[dict[str, Any]]:
                 options = _scenario(name, seed, mesh)
                 scan = scan_cad(mesh, rng=seed, **options)
                 bound = 0.005 if options["noise_mm"] == 0 else 3.0 * options["noise_mm"]
+                global_defect = bool(options.get("shrinkage") or options.get("warp_mm"))
                 scan_path = folder / "scan.ply"
                 write_point_cloud(scan_path, scan.cloud())
                 start = time.perf_counter()
                 try:
                     result = inspect_scan(scan_path, nominal, tolerance=Tolerance.symmetric(0.1), rng=seed)
-                    ours = _evaluate(scan, np.asarray(result.report.alignment.scan_to_cad), result.deviation_mm, bound)
+                    ours = _evaluate(scan, np.asarray(result.report.alignment.scan_to_cad), result.deviation_mm, bound,
+                                     global_defect)
                     ours["ambiguous"] = result.report.alignment.ambiguous
                 except Exception as exc:  # a failed trial is a result, not a crash of the benchmark
                     ours = {"success": False, "error": f"{type(exc).__name__}: {exc}"}
@@ -211,17 +230,18 @@ def _trials() -> list[dict[str, Any]]:
                 start = time.perf_counter()
                 try:
                     pose, deviation = _open3d_baseline(scan.points_mm, mesh, seed)
-                    base = _evaluate(scan, pose, deviation, bound)
+                    base = _evaluate(scan, pose, deviation, bound, global_defect)
                 except Exception as exc:
                     base = {"success": False, "error": f"{type(exc).__name__}: {exc}"}
                 base["seconds"] = time.perf_counter() - start
                 row = {"part": name, "seed": seed, "points": len(scan.points_mm), "noise_mm": options["noise_mm"],
-                       "outliers": options["outlier_fraction"], "bound_mm": bound,
+                       "outliers": options["outlier_fraction"], "bound_mm": bound, "global_defect": global_defect,
                        **{f"asbuilt_{k}": v for k, v in ours.items()}, **{f"open3d_{k}": v for k, v in base.items()}}
                 rows.append(row)
-                print(f"  {name} seed {seed}: asbuilt p99 {ours.get('dev_error_p99_mm', float('nan')):.4f} mm "
-                      f"({'ok' if ours['success'] else 'FAIL'}), open3d p99 "
-                      f"{base.get('dev_error_p99_mm', float('nan')):.4f} mm, {ours['seconds']:.1f} s vs "
+                p99_ours = ours.get("dev_error_p99_after_rigid_mm", float("nan"))
+                print(f"  {name} seed {seed}: asbuilt p99 {p99_ours:.4f} mm "
+                      f"({'ok' if ours['success'] else 'FAIL'}, bound {bound:.3f}), open3d p99 "
+                      f"{base.get('dev_error_p99_after_rigid_mm', float('nan')):.4f} mm, {ours['seconds']:.1f} s vs "
                       f"{base['seconds']:.1f} s", flush=True)
     return rows
 
@@ -244,7 +264,8 @@ def _trial_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "noiseless_pose_error_median_mm": med(f"{who}_pose_error_mm", asym),
             "noiseless_rotation_error_median_deg": med(f"{who}_rotation_error_deg", asym),
             "noisy_error_over_sigma_median": statistics.median(
-                [r[f"{who}_dev_error_p99_mm"] / r["noise_mm"] for r in noisy if f"{who}_dev_error_p99_mm" in r]
+                [r[f"{who}_dev_error_p99_after_rigid_mm"] / r["noise_mm"] for r in noisy
+                 if f"{who}_dev_error_p99_after_rigid_mm" in r]
             ) if noisy else None,
             "part_kept_pct_min": min((r.get(f"{who}_part_kept_pct", 0.0) for r in rows), default=None),
             "clutter_excluded_pct_min": min((r.get(f"{who}_clutter_excluded_pct", 0.0) for r in rows), default=None),
@@ -338,7 +359,8 @@ def main(parts: list[str] | None = None) -> None:
         print("random-pose trials (asbuilt vs the Open3D baseline)", flush=True)
         results["trials"] = _trials()
         summary["trials"] = _trial_summary(results["trials"])
-        columns = ["part", "seed", "noise_mm", "outliers", "asbuilt_dev_error_p99_mm", "asbuilt_pose_error_mm",
+        columns = ["part", "seed", "noise_mm", "outliers", "global_defect", "asbuilt_dev_error_p99_mm",
+                   "asbuilt_dev_error_p99_after_rigid_mm", "asbuilt_pose_error_mm",
                    "asbuilt_success", "asbuilt_seconds", "open3d_dev_error_p99_mm", "open3d_success", "open3d_seconds"]
         print_table("trials", results["trials"], columns)
         print(json.dumps(summary["trials"], indent=1))

@@ -81,6 +81,8 @@ class SyntheticScan:
     near_edge : (N,) bool
         Part points whose nominal foot lies within the displacement's reach of a sharp CAD edge, where
         ``true_deviation_mm`` may not be the distance to the nominal (see the module notes).
+    true_normal : (N, 3) float64
+        Outward unit normal of the nominal surface at each part point's foot (CAD frame); NaN elsewhere.
     cad_from_scan : Rigid3
         The true pose of the scan in the CAD frame.
     options : dict
@@ -91,6 +93,7 @@ class SyntheticScan:
     label: np.ndarray
     true_deviation_mm: np.ndarray
     near_edge: np.ndarray
+    true_normal: np.ndarray
     cad_from_scan: Rigid3
     options: dict[str, Any]
 
@@ -242,6 +245,8 @@ def scan_cad(
     v = _displacement(p_cad, n_cad, bumps, shrinkage, warp_mm, vertices.mean(axis=0), footprint)
     deviation = np.full(len(points_w), np.nan)
     deviation[part] = np.einsum("ij,ij->i", n_cad, v)
+    true_normal = np.full((len(points_w), 3), np.nan)
+    true_normal[part] = n_cad
     near = np.zeros(len(points_w), dtype=bool)
     near[part] = _near_sharp_edge(cad, p_cad, 2.0 * np.linalg.norm(v, axis=1) + 3.0 * noise_mm)
     points_w[part] += v  # world and CAD axes coincide
@@ -257,6 +262,7 @@ def scan_cad(
         label = np.concatenate([label, np.full(n_out, LABEL_OUTLIER, np.int8)])
         deviation = np.concatenate([deviation, np.full(n_out, np.nan)])
         near = np.concatenate([near, np.zeros(n_out, dtype=bool)])
+        true_normal = np.vstack([true_normal, np.full((n_out, 3), np.nan)])
     order = gen.permutation(len(points_w))  # scanners do not list points by kind
 
     scan_from = scan_from_cad if scan_from_cad is not None else Rigid3.random(gen, max_translation_mm=diagonal)
@@ -265,7 +271,7 @@ def scan_cad(
                "noise_mm": noise_mm, "spacing_mm": spacing, "views": views, "elevation_deg": elevation_deg,
                "outlier_fraction": outlier_fraction, "table": table, "clutter": clutter}
     return SyntheticScan(scan_from_world.apply(points_w[order]), label[order], deviation[order], near[order],
-                         scan_from.inverse(), options)
+                         true_normal[order], scan_from.inverse(), options)
 
 
 def _box_mesh(x: float, y: float, z: float) -> Mesh:
