@@ -198,3 +198,36 @@ def test_static_grid_reconstruction(tmp_path: Path) -> None:
     if CHECK_OUTPUTS.exists():
         result = subprocess.run([sys.executable, str(CHECK_OUTPUTS), str(out)], capture_output=True, text=True)
         assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_merge_command_recovers_a_turntable_turn(scanned, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The reconstructed sphere scene, and the same cloud turned by 40 deg about an axis: merged back."""
+    from asbuilt import PointCloud
+    from asbuilt.io import write_point_cloud
+    from asbuilt.scan.structured_light.merge import turntable_pose
+
+    _, _, _, _, out, _ = scanned
+    cloud = read_point_cloud(out / "cloud.ply")
+    axis_point, axis_dir = np.array([0.0, 30.0, 400.0]), np.array([0.0, -0.6, -0.8])
+    turned = turntable_pose(-40.0, axis_point, axis_dir).apply(cloud.points_mm)  # the part turned by +40 deg
+    write_point_cloud(tmp_path / "b.ply", PointCloud(turned))
+    merged = tmp_path / "merged"
+    assert run(["-q", "sl", "merge", str(out), str(tmp_path / "b.ply"), "--angles", "0,40",
+                "--axis-point", "0,30,400", "--axis-dir", "0,-0.6,-0.8", "--poisson-depth", "6",
+                "--out", str(merged)]) == 0
+    report = json.loads((merged / "merge.json").read_text())
+    pose = np.asarray(report["first_from_scan"][1])
+    back = turned @ pose[:3, :3].T + pose[:3, 3]
+    # the copies are voxel-sampled differently, and ICP against samples settles within ~voxel / 10
+    # (voxel = 1/100 of the part: 0.6 mm here)
+    assert np.abs(back - cloud.points_mm).max() < 0.1 and report["fitness"][1] > 0.9
+    assert run(["-q", "sl", "merge", str(out), "--angles", "0,1,2", "--out", str(merged)]) == InputError.exit_code
+
+
+def test_capture_command_reports_a_missing_camera(tmp_path: Path) -> None:
+    patterns = tmp_path / "patterns"
+    assert run(["-q", "sl", "patterns", "--projector", "64x32", "--kind", "graycode", "--out", str(patterns)]) == 0
+    out = tmp_path / "capture"
+    code = run(["-q", "sl", "capture", "--camera", "/nonexistent/stream.mp4", "--patterns", str(patterns),
+                "--out", str(out)])
+    assert code == InputError.exit_code and not out.exists()

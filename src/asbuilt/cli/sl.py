@@ -137,3 +137,89 @@ def calibrate_command(
         views = len(result.info["views_used"])
         _console.info(f"RMS camera {r['camera']:.3f} px, projector {r['projector']:.3f} px, "
                       f"stereo {r['stereo']:.3f} px; baseline {result.baseline_mm:.2f} mm; {views} views -> {out}")
+
+
+@sl_app.command("capture")
+def capture_command(
+    camera: Annotated[str, typer.Option("--camera", help="Camera index (0, 1, ...) or stream URL.")],
+    patterns: Annotated[Path, typer.Option("--patterns", help="Folder from `asbuilt sl patterns`.")],
+    out: Annotated[Path, typer.Option("--out", help="Capture folder (replaced when the capture succeeds).")] = Path(
+        "capture"),
+    screen: Annotated[str, typer.Option("--screen", help="Top-left corner X,Y of the projector's screen on the "
+                                        "desktop, e.g. 1920,0.")] = "0,0",
+    settle: Annotated[float, typer.Option("--settle", help="Seconds to wait after showing each pattern.")] = 0.25,
+    exposure: Annotated[float | None, typer.Option("--exposure", help="Manual exposure (driver units).")] = None,
+) -> None:
+    """Show each pattern full screen on the projector and grab one camera frame per pattern."""
+    import json
+
+    from asbuilt.io import atomic_write_text, read_image, write_image
+    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.scan.structured_light.capture import (
+        MANIFEST,
+        OpenCVCamera,
+        OpenCVWindowDisplay,
+        capture_files,
+        read_manifest,
+        run_capture,
+    )
+
+    seq = read_manifest(patterns)
+    try:
+        x, y = (int(v) for v in screen.split(","))
+    except ValueError:
+        raise InputError(f"--screen {screen!r}: expected X,Y") from None
+    images = [read_image(Path(patterns) / e.pattern, mode="gray") for e in seq.entries]
+    source: int | str = int(camera) if camera.isdigit() else camera
+    cam = OpenCVCamera(source, exposure=exposure)
+    display = OpenCVWindowDisplay((x, y))
+    try:
+        with _console.progress("capturing") as progress:
+            result = run_capture(cam, display, seq, patterns=images, settle_s=settle, progress=progress)
+    finally:
+        display.close()
+        cam.close()
+    with staged_output_dir(out) as staging:
+        for name, image in capture_files(result).items():
+            write_image(staging / name, image)
+        atomic_write_text(staging / MANIFEST, json.dumps(seq.to_manifest(), indent=2) + "\n")
+    if not cam.exposure_locked:
+        _console.warn("the camera did not accept an exposure lock: keep the room's light constant")
+    _console.info(f"{len(result.images)} frames -> {Path(out).resolve()}")
+
+
+@sl_app.command("merge")
+def merge_command(
+    scans: Annotated[list[Path], typer.Argument(help="Clouds (cloud.ply of `sl reconstruct`, or their folders), "
+                                                "the first is the reference.")],
+    out: Annotated[Path, typer.Option("--out", help="Run folder.")] = Path("merged"),
+    angles: Annotated[str | None, typer.Option("--angles", help="Turntable angles in degrees, e.g. 0,45,90.")] = None,
+    axis_point: Annotated[str | None, typer.Option("--axis-point", help="Turntable centre X,Y,Z (camera frame, "
+                                                   "mm).")] = None,
+    axis_dir: Annotated[str | None, typer.Option("--axis-dir", help="Turntable axis direction X,Y,Z (camera "
+                                                 "frame).")] = None,
+    poisson_depth: Annotated[int, typer.Option("--poisson-depth", help="Octree depth of the merged mesh.")] = 9,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of plane fitting and global registration.")] = 0,
+) -> None:
+    """Merge scans of several part poses into one cloud (and a Poisson mesh) in the first scan's frame."""
+    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.pipelines.sl import merge_clouds, write_merged
+
+    def floats(text: str | None, option: str, n: int | None) -> list[float] | None:
+        if text is None:
+            return None
+        try:
+            values = [float(v) for v in text.split(",")]
+        except ValueError:
+            values = []
+        if not values or (n is not None and len(values) != n):
+            raise InputError(f"{option} {text!r}: expected {n or 'comma-separated'} numbers")
+        return values
+
+    result = merge_clouds(scans, angles_deg=floats(angles, "--angles", len(scans)),
+                          axis_point_mm=floats(axis_point, "--axis-point", 3),
+                          axis_direction=floats(axis_dir, "--axis-dir", 3), poisson_depth=poisson_depth, rng=seed)
+    with staged_output_dir(out) as staging:
+        write_merged(staging, result)
+    _console.info(f"{len(result['cloud'])} points from {len(scans)} scans, fitness "
+                  f"{', '.join(f'{f:.2f}' for f in result['report']['fitness'])} -> {Path(out).resolve()}")

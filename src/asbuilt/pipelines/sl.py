@@ -40,10 +40,12 @@ __all__ = [
     "ReconstructionModel",
     "SlReconstruction",
     "calibrate_folders",
+    "merge_clouds",
     "read_calibration",
     "reconstruct",
     "reconstruct_folder",
     "write_calibration",
+    "write_merged",
     "write_patterns",
     "write_reconstruction",
 ]
@@ -461,3 +463,51 @@ def calibrate_folders(
                                                                "fix_k3": fix_k3},
                                     seconds=time.perf_counter() - start)
     return ProCamCalibration(result.camera, result.projector, result.projector_from_camera, result.rms_px, info)
+
+
+def merge_clouds(
+    scans: Sequence[str | Path],
+    *,
+    angles_deg: Sequence[float] | None = None,
+    axis_point_mm: Sequence[float] | None = None,
+    axis_direction: Sequence[float] | None = None,
+    poisson_depth: int = 9,
+    rng: np.random.Generator | int | None = 0,
+) -> dict[str, Any]:
+    """Read clouds (``cloud.ply`` or run folders holding one), merge them (:func:`merge_scans`), mesh them.
+
+    Returns ``{"cloud": PointCloud (field ``scan``), "mesh": Mesh, "report": dict}``.
+    """
+    from asbuilt.io import read_point_cloud
+    from asbuilt.report.provenance import provenance
+    from asbuilt.scan.structured_light.merge import merge_scans
+
+    start = time.perf_counter()
+    paths = [Path(s) / "cloud.ply" if Path(s).is_dir() else Path(s) for s in scans]
+    clouds = [read_point_cloud(p) for p in paths]
+    merged = merge_scans([c.points_mm for c in clouds], angles_deg=angles_deg, axis_point_mm=axis_point_mm,
+                         axis_direction=axis_direction, rng=rng)
+    mesh = poisson_mesh(merged.points_mm, depth=poisson_depth, viewpoint_mm=np.zeros(3))
+    cloud = PointCloud(merged.points_mm, fields={"scan": merged.source.astype(np.float64)})
+    options = {"angles_deg": None if angles_deg is None else list(angles_deg),
+               "axis_point_mm": None if axis_point_mm is None else list(axis_point_mm),
+               "axis_direction": None if axis_direction is None else list(axis_direction),
+               "poisson_depth": poisson_depth}
+    report = {"schema": "asbuilt.sl.merge/1", "frame": "camera frame of the first scan",
+              "first_from_scan": [p.to_list() for p in merged.first_from_scan],
+              "fitness": list(merged.fitness), "rmse_mm": list(merged.rmse_mm), "points": len(cloud),
+              "mesh": {"kind": "poisson", "vertices": len(mesh.vertices_mm), "faces": len(mesh.faces)},
+              "warnings": [], "provenance": provenance(inputs={f"scan/{i}": p for i, p in enumerate(paths)},
+                                                       options=options, seconds=time.perf_counter() - start)}
+    return {"cloud": cloud, "mesh": mesh, "report": report}
+
+
+def write_merged(outdir: Path, result: dict[str, Any]) -> list[str]:
+    """Write ``cloud.ply``, ``mesh.ply`` and ``merge.json``."""
+    from asbuilt.io import atomic_write_text, write_mesh, write_point_cloud
+
+    write_point_cloud(outdir / "cloud.ply", result["cloud"])
+    write_mesh(outdir / "mesh.ply", result["mesh"])
+    files = ["cloud.ply", "mesh.ply", "merge.json"]
+    atomic_write_text(outdir / "merge.json", json.dumps({**result["report"], "files": files}, indent=2) + "\n")
+    return files
