@@ -2,6 +2,7 @@
 
     python -m benchmarks.sl_bench            # camera 1920x1200, projector 1280x800 (~10 min on 2 cores)
     python -m benchmarks.sl_bench --quick    # camera 960x600, projector 640x400
+    python -m benchmarks.sl_bench --grid-only  # only the source's static-grid method
 
 Scenes (asbuilt.synth projector renderer, ~420 mm from the camera, 150 mm baseline, blur 1 px, Poisson +
 read noise, camera gamma 2.2, mild lens distortion on both): a dumbbell of two 25.4 mm spheres 100 mm
@@ -73,6 +74,7 @@ def _scenes() -> dict[str, Any]:
         "step_block": Scene((SceneObject.from_part(_step_block(), material=matte),), table=table),
         "plate": Scene((SceneObject.from_part(plate_with_holes(), Rigid3.from_rotvec([0, 0, 0.3]), material=matte),),
                        table=table),
+        "grid_sphere": Scene((SceneObject.from_part(sphere(80.0, subdivisions=6), material=matte),), table=table),
     }
 
 
@@ -194,6 +196,51 @@ def _board_calibration(camera: Any, projector: Any, sequence: Any) -> tuple[Any,
     return calib, row
 
 
+def _grid_method(name: str, scene: Any, camera: Any, projector: Any, calib: Any, sizes: dict[str, Any]
+                 ) -> dict[str, Any] | None:
+    """The source's static grid on the same scene: relative size errors (step heights, sphere diameter)."""
+    from asbuilt.errors import AsbuiltError
+    from asbuilt.scan.structured_light import make_patterns
+    from asbuilt.scan.structured_light.grid import scan_grid
+
+    if name not in ("step_block", "plate", "grid_sphere"):
+        return None
+    grid_px = max(8, sizes["projector"][0] // 64)
+    seq = make_patterns("grid", *sizes["projector"], grid_px=grid_px)
+    cap, setup = _render(scene, camera, projector, seq, 60)
+    try:
+        g = scan_grid(cap, calib)
+    except AsbuiltError as exc:
+        return {"method": "static grid", "scene": name, "points": 0, "error": str(exc)}
+    world = camera.cam_from_world.inverse().apply(g.points_mm)
+    d = _surface_distance(scene, world)
+    row: dict[str, Any] = {"method": "static grid", "scene": name, "points": len(world),
+                           "corners_found": g.corners_found, "rms_mm": float(np.sqrt(np.mean(d**2))),
+                           "median_mm": float(np.median(d)), "p95_mm": float(np.percentile(d, 95)),
+                           "p99_mm": float(np.percentile(d, 99))}
+    px = np.clip(np.rint(g.camera_px).astype(int), 0, [camera.width - 1, camera.height - 1])
+    oid = np.asarray(setup.truth.object_id)[px[:, 1], px[:, 0]]
+    if name == "step_block":
+        errors = []
+        for level in (10.0, 20.0, 30.0):
+            sel = (oid == 1) & (np.abs(world[:, 2] - level) < 2.0)
+            if sel.sum() >= 3:
+                errors.append(abs(_plane_height(world[sel]) - level) / level)
+        row["relative_size_error"] = float(max(errors)) if errors else float("nan")
+        row["step_levels_measured"] = len(errors)
+    elif name == "plate":
+        sel = (oid == 1) & (np.abs(world[:, 2] - 6.0) < 2.0)
+        if sel.sum() >= 3:
+            row["relative_size_error"] = abs(_plane_height(world[sel]) - 6.0) / 6.0
+    elif name == "grid_sphere":
+        sel = oid == 1
+        if sel.sum() >= 10:
+            _, r = _robust_sphere(world[sel])
+            row["relative_size_error"] = abs(2 * r - 80.0) / 80.0
+            row["sphere_diameter_error_mm"] = abs(2 * r - 80.0)
+    return row
+
+
 # ------------------------------------------------------------------------------------------ jobs (child processes)
 
 def _job_reconstruct(folder: str, calib: str) -> None:
@@ -275,48 +322,12 @@ def _agreement(folder: str, samples: int = 20000) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------------------------------- main
 
-def _write_folder(folder: Path, capture: Any) -> None:
-    from asbuilt.io import write_image
-
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "patterns.json").write_text(json.dumps(capture.sequence.to_manifest()))
-    for entry, image in zip(capture.sequence.entries, capture.images, strict=True):
-        write_image(folder / entry.capture, image)
-
-
-def main(quick: bool = False) -> None:
-    from asbuilt.pipelines.sl import reconstruct, write_calibration
-    from asbuilt.scan.structured_light import make_patterns
+def _speed(sizes: dict[str, Any], seq: Any, quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
+    """Reconstruction time at three camera sizes in fresh processes; Gray-code decoding against OpenCV."""
+    from asbuilt.pipelines.sl import write_calibration
     from asbuilt.scan.structured_light.triangulate import ProCamCalibration
 
-    sizes = QUICK if quick else FULL
-    camera, projector = _rig(sizes["camera"], sizes["projector"])
-    seq = make_patterns("graycode+phase", *sizes["projector"], phase_steps=PHASE_STEPS, phase_periods_px=(PERIOD_PX,))
-    seq_gray = make_patterns("graycode", *sizes["projector"])
-    truth_calib = ProCamCalibration(camera.intrinsics, projector.intrinsics,
-                                    projector.cam_from_world @ camera.cam_from_world.inverse())
-    print("calibrating from rendered board views ...", flush=True)
-    estimated, calib_row = _board_calibration(camera, projector, seq)
-    accuracy = []
-    extra_methods: dict[str, Any] = {}
-    for i, (name, scene) in enumerate(_scenes().items()):
-        print(f"rendering {name} ...", flush=True)
-        cap, setup = _render(scene, camera, projector, seq, i)
-        for method, calib in (("graycode+phase", truth_calib), ("graycode+phase, estimated calibration", estimated)):
-            if method.endswith("estimated calibration") and name != "dumbbell":
-                continue
-            result = reconstruct(cap, calib)
-            accuracy.append({"method": method, **_accuracy(name, scene, result, camera, setup.truth)})
-        if name == "dumbbell":
-            gcap, gsetup = _render(scene, camera, projector, seq_gray, 50)
-            result = reconstruct(gcap, truth_calib)
-            accuracy.append({"method": "graycode (integer)", **_accuracy(name, scene, result, camera, gsetup.truth)})
-        extra = globals().get("_grid_method")
-        if extra is not None:
-            extra_methods[name] = extra(name, scene, camera, projector, truth_calib, sizes)
-            if extra_methods[name] is not None:
-                accuracy.append(extra_methods[name])
-    speed = []
+    speed: list[dict[str, Any]] = []
     agreement = None
     with tempfile.TemporaryDirectory() as tmp:
         scene = _scenes()["dumbbell"]
@@ -342,11 +353,62 @@ def main(quick: bool = False) -> None:
                           "gray_decode_s": ours_s, "opencv_gray_decode_s": cv_s, "opencv_over_asbuilt": cv_s / ours_s})
             if size == SPEED_SIZES[1]:
                 agreement = _agreement(str(folder))
+    return speed, agreement
+
+
+def _write_folder(folder: Path, capture: Any) -> None:
+    from asbuilt.io import write_image
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "patterns.json").write_text(json.dumps(capture.sequence.to_manifest()))
+    for entry, image in zip(capture.sequence.entries, capture.images, strict=True):
+        write_image(folder / entry.capture, image)
+
+
+def main(quick: bool = False, grid_only: bool = False) -> None:
+    from asbuilt.pipelines.sl import reconstruct
+    from asbuilt.scan.structured_light import make_patterns
+    from asbuilt.scan.structured_light.triangulate import ProCamCalibration
+
+    sizes = QUICK if quick else FULL
+    camera, projector = _rig(sizes["camera"], sizes["projector"])
+    seq = make_patterns("graycode+phase", *sizes["projector"], phase_steps=PHASE_STEPS, phase_periods_px=(PERIOD_PX,))
+    seq_gray = make_patterns("graycode", *sizes["projector"])
+    truth_calib = ProCamCalibration(camera.intrinsics, projector.intrinsics,
+                                    projector.cam_from_world @ camera.cam_from_world.inverse())
+    if grid_only:
+        estimated, calib_row = truth_calib, {}
+    else:
+        print("calibrating from rendered board views ...", flush=True)
+        estimated, calib_row = _board_calibration(camera, projector, seq)
+    accuracy = []
+    for i, (name, scene) in enumerate(_scenes().items()):
+        print(f"rendering {name} ...", flush=True)
+        if name == "grid_sphere" or grid_only:
+            row = _grid_method(name, scene, camera, projector, truth_calib, sizes)
+            if row is not None:
+                accuracy.append(row)
+            continue
+        cap, setup = _render(scene, camera, projector, seq, i)
+        for method, calib in (("graycode+phase", truth_calib), ("graycode+phase, estimated calibration", estimated)):
+            if method.endswith("estimated calibration") and name != "dumbbell":
+                continue
+            result = reconstruct(cap, calib)
+            accuracy.append({"method": method, **_accuracy(name, scene, result, camera, setup.truth)})
+        if name == "dumbbell":
+            gcap, gsetup = _render(scene, camera, projector, seq_gray, 50)
+            result = reconstruct(gcap, truth_calib)
+            accuracy.append({"method": "graycode (integer)", **_accuracy(name, scene, result, camera, gsetup.truth)})
+        row = _grid_method(name, scene, camera, projector, truth_calib, sizes)
+        if row is not None:
+            accuracy.append(row)
+    speed, agreement = ([], None) if grid_only else _speed(sizes, seq, quick)
     summary = {"camera": list(sizes["camera"]), "projector": list(sizes["projector"]), "phase_steps": PHASE_STEPS,
                "period_px": PERIOD_PX, "calibration": calib_row, "opencv_agreement": agreement,
                "targets": {"rms_mm": 0.05, "sphere_diameter_mm": 0.05, "spacing_mm": 0.1, "grid_relative": 0.01,
                            "calibration_rms_px": 0.1, "baseline_pct": 0.1, "reconstruct_2mp_s": 5.0}}
-    path = write_results("sl_quick" if quick else "sl", accuracy + speed, summary=summary)
+    name = ("sl_quick" if quick else "sl") + ("_grid" if grid_only else "")
+    path = write_results(name, accuracy + speed, summary=summary)
     print_table("Calibration from 5 rendered board views", [calib_row],
                 ["views", "camera_rms_px", "projector_rms_px", "stereo_rms_px", "baseline_error_pct",
                  "camera_f_error_pct", "projector_f_error_pct", "rotation_error_deg"])
@@ -370,4 +432,4 @@ if __name__ == "__main__":
         else:
             _job_decode(sys.argv[3], sys.argv[4])
     else:
-        main(quick="--quick" in sys.argv)
+        main(quick="--quick" in sys.argv, grid_only="--grid-only" in sys.argv)

@@ -118,11 +118,20 @@ def detect_grid_corners(norm: np.ndarray, lit: np.ndarray, square_px: float) -> 
     if xs.size == 0:
         return np.zeros((0, 2))
     pts = np.column_stack([xs, ys]).astype(np.float64)
-    keep = _x_junction(norm, pts, square_px)  # before clustering: the dot's L-corners must not win a cluster
-    pts, score = pts[keep], response[ys[keep], xs[keep]]
+    score = response[ys, xs]
+    # blurred, sheared junctions give Harris two lobes beside the saddle: refine every peak to the saddle
+    # first (cornerSubPix), then test and merge
+    win = max(2, round(square_px / 4))
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
+    image8 = np.clip(norm * 255.0, 0, 255).astype(np.uint8)
+    refined = cv2.cornerSubPix(image8, pts.astype(np.float32).reshape(-1, 1, 2), (win, win), (-1, -1), criteria)
+    moved = np.asarray(refined, dtype=np.float64).reshape(-1, 2)
+    stayed = np.linalg.norm(moved - pts, axis=1) < square_px / 4.0  # must not wander off to another feature
+    keep = stayed & _x_junction(norm, moved, square_px)
+    pts, score = moved[keep], score[keep]
     if len(pts) == 0:
         return np.zeros((0, 2))
-    # one corner per cluster of maxima (plateaus): keep the strongest within a third of a square
+    # one corner per cluster (two lobes refine to the same saddle): keep the strongest within a third of a square
     from scipy.spatial import cKDTree
 
     order = np.argsort(-score)
@@ -135,15 +144,7 @@ def detect_grid_corners(norm: np.ndarray, lit: np.ndarray, square_px: float) -> 
             continue
         chosen.append(k)
         taken[tree.query_ball_point(pts[k], square_px / 3.0)] = True
-    pts = pts[chosen]
-    win = max(2, round(square_px / 4))
-    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
-    image8 = np.clip(norm * 255.0, 0, 255).astype(np.uint8)
-    refined = cv2.cornerSubPix(image8, pts.astype(np.float32).reshape(-1, 1, 2), (win, win), (-1, -1), criteria)
-    moved = np.asarray(refined, dtype=np.float64).reshape(-1, 2)
-    ok = np.linalg.norm(moved - pts, axis=1) < square_px / 4.0  # sub-pixel refinement must not wander off
-    moved = moved[ok]
-    return np.asarray(moved[_x_junction(norm, moved, square_px)])
+    return np.asarray(pts[chosen])
 
 
 def _x_junction(norm: np.ndarray, pts: np.ndarray, square_px: float) -> np.ndarray:
@@ -169,14 +170,14 @@ def _x_junction(norm: np.ndarray, pts: np.ndarray, square_px: float) -> np.ndarr
     return np.asarray(inside & (n_changes == 4) & (shortest >= 3))
 
 
-def _anchor(norm: np.ndarray, lit: np.ndarray, square_px: float) -> np.ndarray:
-    """Camera position (2,) of the anchor dot: a small bright blob enclosed by dark."""
+def _anchor(norm: np.ndarray, lit: np.ndarray, square_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position (2,) of the anchor dot (a small bright blob enclosed by dark) and its pixels (H, W) bool."""
     import cv2
 
     bright = ((norm > 0.5) & lit).astype(np.uint8)
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(bright, connectivity=4)
     expected = (square_px / 3.0) ** 2
-    best, best_score = None, np.inf
+    best, best_score, best_label = None, np.inf, -1
     for k in range(1, n):
         area = stats[k, cv2.CC_STAT_AREA]
         if not (0.2 * expected < area < 3.0 * expected):
@@ -191,12 +192,13 @@ def _anchor(norm: np.ndarray, lit: np.ndarray, square_px: float) -> np.ndarray:
             continue  # not enclosed by a dark square
         score = abs(np.log(area / expected))
         if score < best_score:
-            best, best_score = centroids[k], score
+            best, best_score, best_label = centroids[k], score, k
     if best is None:
         raise DetectionError("the grid's anchor dot was not found",
                              hint="the centre of the projected grid must fall on the part or the background, "
                                   "lit and in focus")
-    return np.asarray(best, dtype=np.float64)
+    blob = cv2.dilate((labels == best_label).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    return np.asarray(best, dtype=np.float64), blob
 
 
 def index_grid(corners: np.ndarray, anchor_px: np.ndarray, origin: tuple[int, int], square_px: float,
@@ -217,21 +219,42 @@ def index_grid(corners: np.ndarray, anchor_px: np.ndarray, origin: tuple[int, in
     if len(corners) < 4:
         raise DetectionError(f"only {len(corners)} grid corners found", hint="check focus and exposure")
     tree = cKDTree(corners)
-    # the anchor square's corners: the nearest corner in each image quadrant around the dot
+    # the anchor square's corners: the (three or) four corners nearest the dot, in angular order around
+    # it (robust to the shear a tilted surface gives the lattice); a missing fourth corner is completed
+    # as a parallelogram; top-left is the one with the smallest x + y, then clockwise in the image
     rel = corners - anchor_px
     dist = np.linalg.norm(rel, axis=1)
-    picks: list[int | None] = []
-    for sx, sy in ((-1, -1), (1, -1), (-1, 1), (1, 1)):
-        cand = np.flatnonzero((np.sign(rel[:, 0]) == sx) & (np.sign(rel[:, 1]) == sy) & (dist < 1.0 * square_px))
-        picks.append(int(cand[np.argmin(dist[cand])]) if cand.size else None)
-    if sum(p is None for p in picks) > 1 or len({p for p in picks if p is not None}) < 3:
+    near = [int(k) for k in np.argsort(dist)[:4] if dist[k] < 1.2 * square_px]
+    if len(near) < 3:
         raise DetectionError("the corners around the grid's anchor square were not found",
                              hint="the grid's centre must fall on a lit, in-focus surface")
-    tl, tr, bl, br = picks
-    # grid steps from the three or four corners found: u along i, v along j
-    us = [corners[b_] - corners[a_] for a_, b_ in ((tl, tr), (bl, br)) if a_ is not None and b_ is not None]
-    vs = [corners[b_] - corners[a_] for a_, b_ in ((tl, bl), (tr, br)) if a_ is not None and b_ is not None]
-    u0, v0 = np.mean(us, axis=0), np.mean(vs, axis=0)
+    if len(near) == 4:
+        angle4 = np.arctan2(rel[near, 1], rel[near, 0])
+        ring = [near[k] for k in np.argsort(angle4)]
+        if max(np.diff(np.sort(np.r_[angle4, angle4.min() + 2 * np.pi]))) > 0.75 * np.pi:
+            near = near[:3]  # four corners that do not surround the dot: drop the farthest
+    if len(near) == 3:
+        angle3 = np.arctan2(rel[near, 1], rel[near, 0])
+        order = np.argsort(angle3)
+        sorted3 = [near[k] for k in order]
+        gaps = np.diff(np.r_[np.sort(angle3), np.sort(angle3)[0] + 2 * np.pi])
+        g = int(np.argmax(gaps))  # the missing corner lies after sorted3[g]
+        ring = [*sorted3[g + 1:], *sorted3[:g + 1]]  # starts just after the gap: a, b, c (missing one after c)
+        virtual = corners[ring[2]] + corners[ring[0]] - corners[ring[1]]
+        slots: list[int | None] = [*ring, None]
+        xy = [corners[k] for k in ring] + [virtual]
+    else:
+        slots = list(ring)
+        xy = [corners[k] for k in ring]
+    start = int(np.argmin([p[0] + p[1] for p in xy]))
+    slots = slots[start:] + slots[:start]
+    xy = xy[start:] + xy[:start]
+    # clockwise in the image (y down) from top-left: TL, TR, BR, BL
+    tl_xy, tr_xy, br_xy, bl_xy = xy
+    u0 = 0.5 * ((tr_xy - tl_xy) + (br_xy - bl_xy))
+    v0 = 0.5 * ((bl_xy - tl_xy) + (br_xy - tr_xy))
+    tl, tr, br, bl = slots
+    picks = [tl, tr, bl, br]
     ox, oy = origin
     index: dict[int, tuple[int, int]] = {k: ij for k, ij in zip(
         picks, ((ox, oy), (ox + 1, oy), (ox, oy + 1), (ox + 1, oy + 1)), strict=True) if k is not None}
@@ -300,8 +323,11 @@ def scan_grid(capture: Capture, calibration: ProCamCalibration, *, min_contrast:
     calibration.check_sizes(capture.camera_size, seq.size, where="grid capture")
     norm, lit = _normalised(capture, min_contrast)
     square = _square_size((norm > 0.5) & lit)
+    anchor, blob = _anchor(norm, lit, square)
+    # paint the dot black: its edges would otherwise disturb the corners of the anchor square
+    norm = norm.copy()
+    norm[blob] = 0.0
     corners = detect_grid_corners(norm, lit, square)
-    anchor = _anchor(norm, lit, square)
     s = float(entry.grid_px)
     fp = float(calibration.projector.K[0, 0])
 
