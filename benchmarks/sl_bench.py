@@ -3,6 +3,7 @@
     python -m benchmarks.sl_bench            # camera 1920x1200, projector 1280x800 (~10 min on 2 cores)
     python -m benchmarks.sl_bench --quick    # camera 960x600, projector 640x400
     python -m benchmarks.sl_bench --grid-only  # only the source's static-grid method
+    python -m benchmarks.sl_bench --speed-only # only the timings
 
 Scenes (asbuilt.synth projector renderer, ~420 mm from the camera, 150 mm baseline, blur 1 px, Poisson +
 read noise, camera gamma 2.2, mild lens distortion on both): a dumbbell of two 25.4 mm spheres 100 mm
@@ -243,13 +244,23 @@ def _grid_method(name: str, scene: Any, camera: Any, projector: Any, calib: Any,
 
 # ------------------------------------------------------------------------------------------ jobs (child processes)
 
+def _vmhwm_mb() -> float:
+    """This process's own peak resident memory (``VmHWM``: reset at exec, unlike ``ru_maxrss``, which
+    keeps the forked parent's pages when the parent is large)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return float(line.split()[1]) / 1024.0
+    return float("nan")
+
+
 def _job_reconstruct(folder: str, calib: str) -> None:
     from asbuilt.pipelines.sl import reconstruct_folder
 
     start = time.perf_counter()
     result = reconstruct_folder(folder, calib)
     seconds = time.perf_counter() - start
-    print(json.dumps({"seconds": seconds, "timings": result.report.timings_s, "points": len(result.cloud)}))
+    print(json.dumps({"seconds": seconds, "timings": result.report.timings_s, "points": len(result.cloud),
+                      "peak_mb": _vmhwm_mb()}))
 
 
 def _gray_only(folder: str) -> Any:
@@ -349,7 +360,7 @@ def _speed(sizes: dict[str, Any], seq: Any, quick: bool) -> tuple[list[dict[str,
             cv_s = float(np.median([r["seconds"] for r in cv]))
             speed.append({"camera": f"{size[0]}x{size[1]}", "megapixels": size[0] * size[1] / 1e6,
                           "images": len(seq), "reconstruct_s": median, **{f"{k}_s": v for k, v in steps.items()},
-                          "peak_rss_mb": max(r["peak_rss_mb"] for r in runs), "points": runs[0]["points"],
+                          "peak_mb": max(r["peak_mb"] for r in runs), "points": runs[0]["points"],
                           "gray_decode_s": ours_s, "opencv_gray_decode_s": cv_s, "opencv_over_asbuilt": cv_s / ours_s})
             if size == SPEED_SIZES[1]:
                 agreement = _agreement(str(folder))
@@ -365,7 +376,7 @@ def _write_folder(folder: Path, capture: Any) -> None:
         write_image(folder / entry.capture, image)
 
 
-def main(quick: bool = False, grid_only: bool = False) -> None:
+def main(quick: bool = False, grid_only: bool = False, speed_only: bool = False) -> None:
     from asbuilt.pipelines.sl import reconstruct
     from asbuilt.scan.structured_light import make_patterns
     from asbuilt.scan.structured_light.triangulate import ProCamCalibration
@@ -376,6 +387,15 @@ def main(quick: bool = False, grid_only: bool = False) -> None:
     seq_gray = make_patterns("graycode", *sizes["projector"])
     truth_calib = ProCamCalibration(camera.intrinsics, projector.intrinsics,
                                     projector.cam_from_world @ camera.cam_from_world.inverse())
+    if speed_only:
+        speed, agreement = _speed(sizes, seq, quick)
+        path = write_results("sl_speed" + ("_quick" if quick else ""), speed, summary={"phase_steps": PHASE_STEPS})
+        print_table("Speed (median of 3 fresh processes; reading the PNG folder included)", speed,
+                    ["camera", "images", "reconstruct_s", "reading_s", "decoding_s", "triangulation_s",
+                     "filtering_s", "meshing_s", "peak_mb", "gray_decode_s", "opencv_gray_decode_s",
+                     "opencv_over_asbuilt"])
+        print(f"\nOpenCV agreement: {agreement}\nwrote {path}")
+        return
     if grid_only:
         estimated, calib_row = truth_calib, {}
     else:
@@ -417,7 +437,7 @@ def main(quick: bool = False, grid_only: bool = False) -> None:
                  "sphere_diameter_error_mm", "spacing_error_mm", "step_relative_error", "relative_size_error"])
     print_table("Speed (median of 3 fresh processes; reading the PNG folder included)", speed,
                 ["camera", "images", "reconstruct_s", "reading_s", "decoding_s", "triangulation_s", "filtering_s",
-                 "meshing_s", "peak_rss_mb", "gray_decode_s", "opencv_gray_decode_s", "opencv_over_asbuilt"])
+                 "meshing_s", "peak_mb", "gray_decode_s", "opencv_gray_decode_s", "opencv_over_asbuilt"])
     if agreement:
         print(f"\nGray-code decoding vs OpenCV getProjPixel on {agreement['samples']} random pixels: "
               f"valid {agreement['asbuilt_valid']} (asbuilt) / {agreement['opencv_valid']} (OpenCV), "
@@ -432,4 +452,4 @@ if __name__ == "__main__":
         else:
             _job_decode(sys.argv[3], sys.argv[4])
     else:
-        main(quick="--quick" in sys.argv, grid_only="--grid-only" in sys.argv)
+        main(quick="--quick" in sys.argv, grid_only="--grid-only" in sys.argv, speed_only="--speed-only" in sys.argv)
