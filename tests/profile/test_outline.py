@@ -32,3 +32,43 @@ def test_disc_edge_subpixel(blur: float, rng: np.random.Generator) -> None:
     assert abs(f.radius_mm - r) < bound and np.allclose(f.center_mm, [cx, cy], atol=0.03)
     # normals point outwards
     assert np.mean(np.sum((pts - [cx, cy]) * normals, axis=1)) > 0
+
+
+@pytest.mark.parametrize("shadow_px", [4.0, 6.0])
+def test_cast_shadow_is_not_the_part(shadow_px: float, rng: np.random.Generator) -> None:
+    """A grey part with its shadow on white paper (the paper's colour, 0.35x as bright) along one side:
+    the mask includes the shadow, as a colour segmentation would; the edge must be the part's."""
+    import cv2
+
+    from asbuilt.profile.outline import chromaticity, linear_channels
+
+    h, w, k = 160, 200, 8
+    x0, x1, y0, y1 = 50.3, 150.6, 40.2, 120.7
+    yy, xx = np.mgrid[0:h * k, 0:w * k]
+    gx, gy = (xx + 0.5) / k - 0.5, (yy + 0.5) / k - 0.5
+    part = (gx > x0) & (gx < x1) & (gy > y0) & (gy < y1)
+    shadow = ~part & (gx > x0 + shadow_px) & (gx < x1 + shadow_px) & (gy > y0) & (gy < y1 + shadow_px)
+    paper, metal = np.array([0.84, 0.88, 0.88]), np.array([0.40, 0.37, 0.36])  # linear BGR
+    lin = np.where(part[..., None], metal, np.where(shadow[..., None], 0.35 * paper, paper))
+    lin = cv2.resize(lin, (w, h), interpolation=cv2.INTER_AREA)
+    lin = cv2.GaussianBlur(lin, (0, 0), 0.6) + rng.normal(0, 0.004, (h, w, 3))
+    image = np.clip(np.rint(255 * np.clip(lin, 0, 1) ** (1 / 2.2)), 0, 255).astype(np.uint8)
+    mask = np.zeros((h, w), bool)
+    mask[round(y0) + 1:round(y1 + shadow_px), round(x0) + 1:round(x1 + shadow_px)] = True
+    (outer, _), = trace_regions(mask)
+    gray = linear_gray(image)
+    assert linear_channels(image).shape == (h, w, 3)
+    pts, _, ok = refine_ring(gray, outer, inside_mask=mask, search_px=4, multi_step=True, chroma=chromaticity(image))
+    p = pts[ok]
+    right = p[(np.abs(p[:, 0] - x1) < 6) & (p[:, 1] > y0 + 6) & (p[:, 1] < y1 - 6)]
+    bottom = p[(np.abs(p[:, 1] - y1) < 6) & (p[:, 0] > x0 + 6) & (p[:, 0] < x1 - 6)]
+    left = p[(np.abs(p[:, 0] - x0) < 3) & (p[:, 1] > y0 + 6) & (p[:, 1] < y1 - 6)]
+    assert len(right) > 40 and len(bottom) > 50 and len(left) > 40
+    # half a pixel of the edge's own noise and sampling; the shadow would put it shadow_px further out
+    assert abs(np.median(right[:, 0]) - x1) < 0.2 and abs(np.median(bottom[:, 1]) - y1) < 0.2
+    assert abs(np.median(left[:, 0]) - x0) < 0.1  # the unshadowed edge stays where it was
+    # the single-step rule (the half level between the window's ends) is fooled: this test can fail
+    old, _, ok_old = refine_ring(gray, outer, inside_mask=mask, search_px=4)
+    q = old[ok_old]
+    q_right = q[(np.abs(q[:, 0] - x1 - shadow_px / 2) < 6) & (q[:, 1] > y0 + 6) & (q[:, 1] < y1 - 6)]
+    assert np.median(q_right[:, 0]) - x1 > 0.5 * shadow_px

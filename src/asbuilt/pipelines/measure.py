@@ -165,7 +165,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
                   search_px: float | None = None, image: np.ndarray | None = None) -> PhotoMeasurement:
     """Measure every part in one photo (see the module notes). ``image`` skips reading ``path``."""
     from asbuilt.profile.dimensions import measure_profile
-    from asbuilt.profile.outline import linear_gray, subpixel_rings, trace_regions
+    from asbuilt.profile.outline import chromaticity, linear_gray, subpixel_rings, trace_regions
     from asbuilt.profile.rectify import ring_to_mm
     from asbuilt.segment.image import check_image_quality, segment_parts
 
@@ -193,6 +193,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
         warnings.append("no --thickness: the outline is taken in the reference plane (a part of thickness t "
                         "reads larger by about t / camera height); no solid is written")
     gray = linear_gray(image)
+    chroma = chromaticity(image)
     h, w = image.shape[:2]
     if search_px is None:
         search_px = max(4.0, 2.0 * math.sqrt(h * w / 500_000.0) + 2.0)
@@ -200,7 +201,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
     objects, rings_px = [], []
     for part in parts:
         for outer, holes in trace_regions(part.mask):
-            o, hs = subpixel_rings(gray, part.mask, outer, holes, search_px=search_px)
+            o, hs = subpixel_rings(gray, part.mask, outer, holes, search_px=search_px, chroma=chroma)
             if len(o.points_px) < 16:
                 continue
             mm, _ = ring_to_mm(o.points_px, o.normals, ref.mapping, t)

@@ -16,7 +16,14 @@ from typing import Any
 import numpy as np
 
 from asbuilt.geometry.profile import Arc2D, Circle2D, Line2D
-from asbuilt.profile.fit import CircleFit, FittedPrimitive, fit_circle, fit_primitives, sample_primitives
+from asbuilt.profile.fit import (
+    CircleFit,
+    FittedPrimitive,
+    fit_circle,
+    fit_circle_trimmed,
+    fit_primitives,
+    sample_primitives,
+)
 
 __all__ = ["MeasuredHole", "MeasuredObject", "measure_profile", "noise_mm"]
 
@@ -132,14 +139,22 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
             continue
         circle = None
         csig = (math.nan, math.nan)
-        if len(hprims) == 1 and isinstance(hprims[0].shape, Circle2D):
+        single = len(hprims) == 1 and isinstance(hprims[0].shape, Circle2D)
+        if not single and len(ring) >= 12:
+            # a round hole whose edge has a few stray points (taken on a shadow's or a wall's boundary)
+            trial, inl = fit_circle_trimmed(ring)
+            if inl.mean() >= 0.8 and trial.rms_mm <= hole_tol / 3.0:
+                single = True
+                hprims = [FittedPrimitive(Circle2D(trial.center_mm, trial.radius_mm), trial.rms_mm,
+                                          float(np.abs(trial.residuals_mm).max()), len(ring), 0, len(ring) - 1)]
+        if single:
             use = ring
             if preferred is not None and preferred.sum() >= 12:
                 ang = np.arctan2(*(ring[preferred] - ring.mean(axis=0)).T[::-1])
                 covered = _angular_cover(ang)
                 if covered >= math.radians(150.0):
                     use = ring[preferred]
-            circle = fit_circle(use)
+            circle, _ = fit_circle_trimmed(use)
             full = fit_circle(ring)
             circle = CircleFit(circle.center_mm, circle.radius_mm, full.residuals_mm, full.rms_mm)
             n = len(use)

@@ -25,7 +25,8 @@ import numpy as np
 from asbuilt.errors import InvalidValueError
 from asbuilt.geometry.profile import Arc2D, Circle2D, Line2D
 
-__all__ = ["CircleFit", "FittedPrimitive", "fit_circle", "fit_line", "fit_primitives", "sample_primitives"]
+__all__ = ["CircleFit", "FittedPrimitive", "fit_circle", "fit_circle_trimmed", "fit_line", "fit_primitives",
+           "sample_primitives"]
 
 Primitive = Line2D | Arc2D | Circle2D
 
@@ -70,6 +71,28 @@ def fit_circle(points: np.ndarray, *, iterations: int = 20) -> CircleFit:
             break
     res = np.linalg.norm(q - c, axis=1) - r
     return CircleFit(c + m, float(abs(r)), res, float(np.sqrt(np.mean(res**2))))
+
+
+def fit_circle_trimmed(points: np.ndarray, *, k: float = 3.5, floor_mm: float = 0.005, rounds: int = 3
+                       ) -> tuple[CircleFit, np.ndarray]:
+    """:func:`fit_circle` refitted on the points within ``k`` robust sigmas (1.4826 MAD of the radial
+    residuals, at least ``floor_mm``) of the previous fit: ``(fit on the inliers, inlier mask (N,))``.
+
+    A few edge points taken on the wrong boundary (a shadow's, a wall's foot) would otherwise pull a
+    least-squares circle by a fraction of their offset.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    keep = np.ones(len(p), bool)
+    fit = fit_circle(p)
+    for _ in range(rounds):
+        res = np.linalg.norm(p - fit.center_mm, axis=1) - fit.radius_mm
+        mad = float(np.median(np.abs(res[keep] - np.median(res[keep]))))
+        new = np.abs(res - np.median(res[keep])) <= max(k * 1.4826 * mad, floor_mm)
+        if new.sum() < 3 or np.array_equal(new, keep):
+            break
+        keep = new
+        fit = fit_circle(p[keep])
+    return fit, keep
 
 
 def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -292,6 +315,15 @@ def _project(shape: Primitive, q: np.ndarray) -> np.ndarray:
     return shape.center_mm + shape.radius_mm * v / max(np.linalg.norm(v), 1e-12)
 
 
+def _circumcentre(a: np.ndarray, m: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """Centre of the circle through three points (None when they are nearly collinear)."""
+    A = 2.0 * np.array([m - a, b - a])
+    if abs(np.linalg.det(A)) < 1e-12 * max(1.0, float(np.abs(A).max()) ** 2):
+        return None
+    rhs = np.array([m @ m - a @ a, b @ b - a @ a])
+    return np.linalg.solve(A, rhs)
+
+
 def _join(prims: list[FittedPrimitive], closed: np.ndarray) -> list[FittedPrimitive]:
     """Make consecutive primitives share their junction point."""
     k = len(prims)
@@ -319,11 +351,18 @@ def _join(prims: list[FittedPrimitive], closed: np.ndarray) -> list[FittedPrimit
         if isinstance(s, Line2D):
             shape: Primitive = Line2D(a, b) if np.linalg.norm(b - a) > 0 else s
         elif isinstance(s, Arc2D):
-            a0 = math.atan2(a[1] - s.center_mm[1], a[0] - s.center_mm[0])
-            a1 = math.atan2(b[1] - s.center_mm[1], b[0] - s.center_mm[0])
+            # the arc through both junctions and its own mid-point: its ends are the junctions exactly
             amid = s.start_angle_rad + 0.5 * s.sweep_rad
-            sweep = _sweep(a0, a1, amid)
-            shape = Arc2D(s.center_mm, s.radius_mm, a0, sweep) if abs(sweep) > 0 else s
+            m = s.center_mm + s.radius_mm * np.array([math.cos(amid), math.sin(amid)])
+            centre = _circumcentre(a, m, b)
+            if centre is None:
+                shape = Line2D(a, b) if np.linalg.norm(b - a) > 0 else s
+            else:
+                r = float(np.linalg.norm(a - centre))
+                a0 = math.atan2(a[1] - centre[1], a[0] - centre[0])
+                a1 = math.atan2(b[1] - centre[1], b[0] - centre[0])
+                sweep = _sweep(a0, a1, math.atan2(m[1] - centre[1], m[0] - centre[0]))
+                shape = Arc2D(centre, r, a0, sweep) if abs(sweep) > 0 else s
         else:
             shape = s
         out.append(FittedPrimitive(shape, fp.rms_mm, fp.max_mm, fp.points, fp.first, fp.last))

@@ -13,6 +13,13 @@ engine in our stack locates a whole curved edge to a fraction of a pixel, so it 
    unlike the gradient maximum, it uses every sample of the profile;
 4. step 2–3 run twice, the second time centred on the first estimate.
 
+A part's outline (``multi_step``, what :func:`subpixel_rings` uses) may show several steps along one
+normal: the part's edge, a cast shadow's edge beyond it, a visible wall's foot. There the profile
+reaches twice as far inwards, every significant step is located by the half-level between its own ends,
+and the chromaticity chooses: a shadow keeps the background's chromaticity, a wall the part's
+(:func:`_choose_steps`). Shadows narrower than ~3 px next to a part of similar brightness are not yet
+told apart reliably.
+
 Points whose contrast is too low or whose edge lies at the end of the search window are flagged.
 """
 
@@ -23,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Ring", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray", "refine_ring",
-           "subpixel_rings", "trace_regions"]
+__all__ = ["Ring", "chromaticity", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray",
+           "refine_ring", "subpixel_rings", "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 
@@ -47,6 +54,18 @@ def linear_gray(image: np.ndarray) -> np.ndarray:
     if lin.ndim == 2:
         return lin
     return np.ascontiguousarray(0.0722 * lin[..., 0] + 0.7152 * lin[..., 1] + 0.2126 * lin[..., 2], dtype=np.float32)
+
+
+def chromaticity(image: np.ndarray) -> np.ndarray | None:
+    """(H, W, 2) float32 linear chromaticity ``(b, r) / (b + g + r)`` of a BGR photo (None for grey images),
+    lightly blurred (3 x 3): it does not change when a surface is darkened by a shadow."""
+    import cv2
+
+    if image.ndim != 3 or image.shape[2] < 3:
+        return None
+    lin = cv2.GaussianBlur(linear_channels(image[..., :3]), (3, 3), 0)
+    total = np.maximum(lin.sum(axis=2), 1e-4)
+    return np.ascontiguousarray(np.stack([lin[..., 0] / total, lin[..., 2] / total], axis=2), dtype=np.float32)
 
 
 def _smooth_closed(points: np.ndarray, sigma: float) -> np.ndarray:
@@ -123,9 +142,224 @@ def _crossings(profile: np.ndarray, offsets: np.ndarray, plateau: int, min_contr
     return shift, contrast, sigma
 
 
+def _step_runs(profile: np.ndarray, step: float, min_contrast: float, rel: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Significant monotone steps of each profile row: ``(row, lo, hi, contrast)`` per step, in row order.
+
+    The derivative is taken over 1 px (``±k`` samples); a step is a run of samples where it keeps one sign
+    and exceeds 15 % of the row's steepest slope; it spans the samples ``lo .. hi`` (the run widened by
+    ``k``). Steps whose rise is below ``min_contrast`` or below ``rel`` times the row's largest rise drop out.
+    """
+    n, s = profile.shape
+    k = max(1, round(0.5 / step))
+    d = np.zeros_like(profile)
+    d[:, k:s - k] = (profile[:, 2 * k:] - profile[:, :s - 2 * k]) / (2 * k * step)
+    ad = np.abs(d)
+    amax = ad.max(axis=1, keepdims=True)
+    act = ad >= np.maximum(0.15 * amax, min_contrast / 3.0)
+    # two steps of one sign close together (a wall's foot, then a shadow's edge) share a run: split it where
+    # the slope dips below half of the steeper slopes on both sides within 1.5 px
+    from scipy.ndimage import maximum_filter1d
+
+    reach = max(2, round(1.5 / step))
+    left = maximum_filter1d(ad, reach, axis=1, origin=(reach - 1) // 2 if reach % 2 else reach // 2 - 1)
+    right = maximum_filter1d(ad, reach, axis=1, origin=-(reach // 2))
+    inner_min = np.zeros_like(act)
+    inner_min[:, 1:-1] = (ad[:, 1:-1] <= ad[:, :-2]) & (ad[:, 1:-1] <= ad[:, 2:])
+    act &= ~(inner_min & (ad < 0.5 * np.minimum(left, right)))
+    sgn = np.sign(d)
+    joined = np.zeros_like(act)
+    joined[:, 1:] = act[:, :-1] & act[:, 1:] & (sgn[:, 1:] == sgn[:, :-1])
+    start = act & ~joined
+    end = np.zeros_like(act)
+    end[:, :-1] = act[:, :-1] & ~joined[:, 1:]
+    end[:, -1] = act[:, -1]
+    rows, c0 = np.nonzero(start)
+    _, c1 = np.nonzero(end)  # runs never cross rows: both lists are in the same (row-major) order
+    lo = np.clip(c0 - k, 0, s - 1)
+    hi = np.clip(c1 + k, 0, s - 1)
+    contrast = profile[rows, hi] - profile[rows, lo]
+    rowmax = np.zeros(n)
+    np.maximum.at(rowmax, rows, np.abs(contrast))
+    keep = np.abs(contrast) >= np.maximum(min_contrast, rel * rowmax[rows])
+    return rows[keep], lo[keep], hi[keep], contrast[keep]
+
+
+def _chroma_score(chroma_profiles: list[np.ndarray], plateau: int, smooth: int = 3
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``(u (N, S), informative (N,))``: the chromaticity along each profile projected from the inner plateau's
+    (0) to the outer plateau's (1), averaged over ``±smooth`` neighbouring points of the ring; rows whose two
+    plateaus differ in chromaticity by less than ~4 sigma of the noise are not informative."""
+    raw_in = np.stack([c[:, :plateau].mean(axis=1) for c in chroma_profiles], axis=1)
+    sm = []
+    for c in chroma_profiles:
+        if smooth > 0 and len(c) > 2 * smooth + 1:
+            padded = np.concatenate([c[-smooth:], c, c[:smooth]])
+            cs = np.cumsum(np.vstack([np.zeros((1, c.shape[1])), padded]), axis=0)
+            c = (cs[2 * smooth + 1:] - cs[:-2 * smooth - 1]) / (2 * smooth + 1)
+        sm.append(c)
+    c_in = np.stack([c[:, :plateau].mean(axis=1) for c in sm], axis=1)
+    c_out = np.stack([c[:, -plateau:].mean(axis=1) for c in sm], axis=1)
+    dc = c_out - c_in
+    denom = np.maximum(np.sum(dc * dc, axis=1), 1e-12)
+    u = sum((sm[i] - c_in[:, i:i + 1]) * dc[:, i:i + 1] for i in range(len(sm))) / denom[:, None]
+    # noise of one point's inner chromaticity from points 2 * smooth + 1 apart (independent samples)
+    gap = 2 * smooth + 1
+    if len(raw_in) > 2 * gap:
+        diff = np.linalg.norm(raw_in - np.roll(raw_in, gap, axis=0), axis=1)
+        sigma = 1.4826 * float(np.median(diff)) / math.sqrt(2.0)
+    else:
+        sigma = 0.0
+    tau = max(0.004, 4.0 * math.sqrt(2.0) * sigma / math.sqrt(gap))
+    return u, np.sqrt(denom) > tau
+
+
+def _first_crossing(u: np.ndarray, level: float, start: int) -> np.ndarray:
+    """Per row, the sub-sample index where ``u`` first rises through ``level`` at or after ``start`` (NaN if never)."""
+    n, s = u.shape
+    above = u >= level
+    rise = ~above[:, :-1] & above[:, 1:]
+    rise[:, :start] = False
+    j = np.argmax(rise, axis=1)
+    found = rise[np.arange(n), j]
+    u0, u1 = u[np.arange(n), j], u[np.arange(n), np.minimum(j + 1, s - 1)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(u1 != u0, (level - u0) / (u1 - u0), 0.5)
+    return np.where(found, j + frac, np.nan)
+
+
+def _locate_single(profile: np.ndarray, offsets: np.ndarray, r: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Half-level crossing of the steps ``rows r, samples lo..hi``: ``(shift px or NaN, contrast)``."""
+    s = profile.shape[1]
+    step = float(offsets[1] - offsets[0])
+    i0 = np.clip(np.stack([lo - 1, lo, lo + 1]), 0, s - 1)
+    i1 = np.clip(np.stack([hi - 1, hi, hi + 1]), 0, s - 1)
+    level_in = profile[r[None, :], i0].mean(axis=0)
+    level_out = profile[r[None, :], i1].mean(axis=0)
+    d = profile[r] - (0.5 * (level_in + level_out))[:, None]
+    cross = np.signbit(d[:, :-1]) != np.signbit(d[:, 1:])
+    j = np.arange(s - 1)[None, :]
+    sc = np.where(cross & (j >= lo[:, None]) & (j < hi[:, None]), np.abs(j + 0.5 - 0.5 * (lo + hi)[:, None]), np.inf)
+    jj = np.argmin(sc, axis=1)
+    k = np.arange(len(r))
+    found = np.isfinite(sc[k, jj])
+    d0, d1 = d[k, jj], d[k, jj + 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(d1 != d0, d0 / (d0 - d1), 0.5)
+    return np.where(found, offsets[0] + (jj + frac) * step, np.nan), level_out - level_in
+
+
+def _choose_steps(profile: np.ndarray, offsets: np.ndarray, centre: int, min_contrast: float, *,
+                  u: np.ndarray | None = None, informative: np.ndarray | None = None, rel: float = 0.08,
+                  agree_px: float = 1.0, chroma_sigma_px: float = 0.9) -> tuple[np.ndarray, np.ndarray]:
+    """The part's edge on each profile (inside -> outside): ``(shift (N,) px or NaN, contrast (N,))``.
+
+    Several steps can lie on one profile: the part's edge, a cast shadow's edge beyond it, the foot of a
+    visible wall, texture. Each step is located at the crossing of the half-level between its own two ends
+    (a neighbouring step does not pull it). Where the chromaticity tells material from background (``u``:
+    0 = the inner plateau's, 1 = the outer plateau's; a cast shadow keeps the background's chromaticity, a
+    wall the part's), the edge is where ``u`` first passes 0.5: the luminance step nearest to it when one
+    lies within ``agree_px`` (it is located more precisely), else that chromaticity crossing itself (an
+    edge whose luminance barely changes, e.g. a grey part against its own shadow). Elsewhere the edge is
+    the step nearest to ``centre`` (the mask's boundary).
+    """
+    n, s = profile.shape
+    step = float(offsets[1] - offsets[0])
+    rows, lo, hi, _ = _step_runs(profile, step, min_contrast, rel)
+    shift = np.full(n, np.nan)
+    out_contrast = np.zeros(n)
+    chroma_edge = None
+    if u is not None and informative is not None:
+        plateau = max(2, round(1.0 / step))
+        chroma_edge = np.where(informative, _first_crossing(u, 0.5, plateau), np.nan)
+        # the chromaticity of a blurred edge mixes the two sides' light: u = 0.5 where the part's share of
+        # the area is I_out / (I_in + I_out) (the darker side's share is larger); move the crossing to where
+        # the shares are equal, for a Gaussian blur of ``chroma_sigma_px``
+        from scipy.special import ndtri
+
+        ok_c = np.isfinite(chroma_edge)
+        jc = np.where(ok_c, chroma_edge, 0.0)
+        reach = round(1.0 / step)
+        rr = np.arange(n)
+        i_in = profile[rr, np.clip(np.floor(jc).astype(int) - reach, 0, s - 1)]
+        i_out = profile[rr, np.clip(np.ceil(jc).astype(int) + reach, 0, s - 1)]
+        share = np.clip(i_out / np.maximum(i_in + i_out, 1e-6), 0.05, 0.95)
+        chroma_edge = chroma_edge + chroma_sigma_px * ndtri(share) / step
+    if rows.size:
+        r = rows
+        i0 = np.clip(np.stack([lo - 1, lo, lo + 1]), 0, s - 1)
+        i1 = np.clip(np.stack([hi - 1, hi, hi + 1]), 0, s - 1)
+        level_in = profile[r[None, :], i0].mean(axis=0)
+        level_out = profile[r[None, :], i1].mean(axis=0)
+        mid = 0.5 * (level_in + level_out)
+        # the half-level crossing inside each step's span, nearest the span's middle (one row per step)
+        d = profile[r] - mid[:, None]
+        cross = np.signbit(d[:, :-1]) != np.signbit(d[:, 1:])
+        j = np.arange(s - 1)[None, :]
+        centre_run = 0.5 * (lo + hi)[:, None]
+        sc = np.where(cross & (j >= lo[:, None]) & (j < hi[:, None]), np.abs(j + 0.5 - centre_run), np.inf)
+        jj = np.argmin(sc, axis=1)
+        k = np.arange(len(r))
+        found = np.isfinite(sc[k, jj])
+        d0, d1 = d[k, jj], d[k, jj + 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = np.where(d1 != d0, d0 / (d0 - d1), 0.5)
+        pos = np.where(found, jj + frac, np.nan)  # sample index of each step's edge
+        dist = np.abs(pos - centre)
+        if chroma_edge is not None:
+            ce = chroma_edge[r]
+            dc = np.abs(pos - ce) * step
+            use_c = np.isfinite(ce)
+            score = np.where(use_c, np.where(dc <= agree_px, dc, np.inf), dist)
+        else:
+            score = dist
+        score = np.where(np.isfinite(pos), score, np.inf)
+        best = np.full(n, np.inf)
+        np.minimum.at(best, r, score)
+        pick = np.flatnonzero(np.isfinite(score) & (score == best[r]))
+        _, first = np.unique(r[pick], return_index=True)
+        pick = pick[first]
+        shift[r[pick]] = offsets[0] + pos[pick] * step
+        out_contrast[r[pick]] = (level_out - level_in)[pick]
+    if chroma_edge is not None:
+        # no luminance step agrees with the chromaticity: keep the chromaticity's edge only where it lies
+        # well inside the one step seen (a part barely darker or lighter than its own shadow) or where
+        # several steps compete; a single step 1 px from a noisy chromaticity crossing is the edge
+        steps_in_row = np.bincount(rows, minlength=n) if rows.size else np.zeros(n, int)
+        if rows.size:
+            only = np.flatnonzero(np.isnan(shift) & (steps_in_row == 1))
+            k1 = np.searchsorted(rows, only)
+            inner_gap = (lo[k1] - chroma_edge[only]) * step
+            lone = only[~(inner_gap >= 1.0)]
+            if lone.size:
+                kk = np.searchsorted(rows, lone)
+                shift[lone], out_contrast[lone] = _locate_single(profile, offsets, rows[kk], lo[kk], hi[kk])
+        left = np.isnan(shift) & np.isfinite(chroma_edge)
+        shift[left] = offsets[0] + chroma_edge[left] * step
+        out_contrast[left] = (profile[left, -1] - profile[left, 0])
+    return shift, out_contrast
+
+
+def _consistent(shift: np.ndarray, ok: np.ndarray, half: int = 4, tol_px: float = 0.6) -> np.ndarray:
+    """Points whose shift agrees with the running median of ``±half`` ring neighbours (a step chosen
+    differently from its neighbours', e.g. a shadow's edge among the part's, is an outlier)."""
+    n = len(shift)
+    if n < 2 * half + 1:
+        return ok.copy()
+    idx = (np.arange(n)[:, None] + np.arange(-half, half + 1)[None, :]) % n
+    window = np.where(ok[idx], shift[idx], np.nan)
+    enough = np.isfinite(window).sum(axis=1) > half
+    med = np.full(n, np.nan)
+    if enough.any():
+        med[enough] = np.nanmedian(window[enough], axis=1)
+    return ok & enough & (np.abs(shift - np.nan_to_num(med)) <= tol_px)
+
+
 def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brighter: bool | None = None,
                 search_px: float = 4.0, min_contrast: float = 0.01, spacing_px: float = 1.0,
-                inside_mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                inside_mask: np.ndarray | None = None, multi_step: bool = False,
+                chroma: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Move a closed pixel contour onto the image edge.
 
     Parameters
@@ -142,6 +376,12 @@ def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brigh
         Smallest linear step between the plateaus that counts as an edge.
     inside_mask : (H, W) bool, optional
         The region: used to orient the normals outwards (else the centroid rule for convex rings).
+    multi_step : bool
+        A part's outline: the profile may hold several steps (a cast shadow beyond the edge, a visible wall,
+        texture). The search reaches twice as far inwards and the edge is chosen among the steps by
+        :func:`_choose_steps` (with ``chroma``) instead of the half-level between the window's two ends.
+    chroma : (H, W, C) float32, optional
+        Chromaticity channels (e.g. linear ``b / sum`` and ``r / sum``) used by ``multi_step``.
 
     Returns
     -------
@@ -170,11 +410,25 @@ def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brigh
             nrm = -nrm
     pts = pts + 0.5 * nrm  # boundary pixel centres lie half a pixel inside the region's edge
     step = 0.25
-    offsets = np.arange(-search_px, search_px + step / 2, step)
     plateau = max(2, round(1.0 / step))
-    shift, _contrast, _ = _crossings(_profiles(channel, pts, nrm, offsets), offsets, plateau, min_contrast)
-    ok = np.isfinite(shift) & (np.abs(np.nan_to_num(shift)) < search_px - 1.0)
+    if multi_step:
+        offsets = np.arange(-2.0 * search_px, search_px + step / 2, step)
+        centre = int(np.argmin(np.abs(offsets)))
+        u = informative = None
+        if chroma is not None:
+            u, informative = _chroma_score([_profiles(np.ascontiguousarray(chroma[..., i]), pts, nrm, offsets)
+                                            for i in range(chroma.shape[2])], plateau)
+        shift, _ = _choose_steps(_profiles(channel, pts, nrm, offsets), offsets, centre, min_contrast, u=u,
+                                 informative=informative)
+        ok = np.isfinite(shift) & (shift > offsets[0] + 1.0) & (shift < offsets[-1] - 1.0)
+        ok &= _consistent(shift, ok)
+    else:
+        offsets = np.arange(-search_px, search_px + step / 2, step)
+        shift, _contrast, _ = _crossings(_profiles(channel, pts, nrm, offsets), offsets, plateau, min_contrast)
+        ok = np.isfinite(shift) & (np.abs(np.nan_to_num(shift)) < search_px - 1.0)
     pts = pts + np.where(ok, shift, 0.0)[:, None] * nrm
+    if multi_step:  # one pass: a second one without the chromaticity could move to another step
+        return pts, nrm, ok
     # second pass, centred on the first estimate, shorter window
     fine = min(search_px, 3.0)
     offsets2 = np.arange(-fine, fine + step / 2, step)
@@ -242,12 +496,17 @@ def trace_regions(mask: np.ndarray, *, min_hole_px: int = 30) -> list[tuple[np.n
 
 
 def subpixel_rings(channel: np.ndarray, region_mask: np.ndarray, outer: np.ndarray, holes: list[np.ndarray], *,
-                   search_px: float = 4.0, min_contrast: float = 0.01) -> tuple[Ring, list[Ring]]:
-    """Refine one region's outer contour and its holes (outward = away from the material)."""
+                   search_px: float = 4.0, min_contrast: float = 0.01, chroma: np.ndarray | None = None,
+                   multi_step: bool = True) -> tuple[Ring, list[Ring]]:
+    """Refine one region's outer contour and its holes (outward = away from the material).
+
+    ``multi_step`` (default) chooses the part's own edge among several steps on a profile (see
+    :func:`refine_ring`); ``chroma`` (:func:`chromaticity`) lets it tell a cast shadow from the part.
+    """
 
     def one(contour: np.ndarray, is_hole: bool) -> Ring:
         pts, nrm, ok = refine_ring(channel, contour, search_px=search_px, min_contrast=min_contrast,
-                                   inside_mask=region_mask)
+                                   inside_mask=region_mask, multi_step=multi_step, chroma=chroma)
         return Ring(pts[ok], nrm[ok], is_hole)
 
     return one(outer, False), [one(h, True) for h in holes]
