@@ -95,7 +95,7 @@ def _scenario(name: str, seed: int, mesh: Any) -> dict[str, Any]:
     bumps = [Bump(tuple(top), size, float(gen.uniform(0.1, 0.4)))]
     noiseless = seed < 3
     options: dict[str, Any] = {"bumps": bumps, "noise_mm": 0.0, "outlier_fraction": 0.02, "clutter": True,
-                               "spacing_mm": float(np.linalg.norm(extent)) / 300.0, "views": 4}
+                               "spacing_mm": float(np.linalg.norm(extent)) / 220.0, "views": 4}
     if not noiseless:
         side = np.array([(low[0] + high[0]) / 2.0, low[1], low[2] + 0.5 * extent[2]])
         bumps.append(Bump(tuple(side), 0.6 * size, -float(gen.uniform(0.1, 0.3))))
