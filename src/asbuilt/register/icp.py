@@ -40,8 +40,11 @@ Engine = Literal["exact", "open3d", "small_gicp"]
 #: Tukey biweight and Huber constants for 95 % efficiency under Gaussian noise (in units of sigma).
 TUKEY_C = 4.685
 HUBER_K = 1.345
-#: sigma = MAD_TO_SIGMA * median(|r|) for Gaussian residuals centred on zero.
-MAD_TO_SIGMA = 1.4826
+#: sigma = SCALE_FACTOR * quantile(|r|, SCALE_QUANTILE) for Gaussian residuals centred on zero. The
+#: lower quartile rather than the median: the scale stays that of the part's own points while up to 75 %
+#: of the points are stray (dense outlier clouds next to a part), where the median would follow them.
+SCALE_QUANTILE = 0.25
+SCALE_FACTOR = 1.0 / 0.31864  # the half-normal's lower quartile is 0.31864 sigma
 #: inliers are the points within INLIER_SIGMAS robust sigmas (and within max_correspondence_mm).
 INLIER_SIGMAS = 3.0
 #: factor per iteration of the graduated kernel scale
@@ -67,7 +70,7 @@ class IcpResult:
     converged : bool
         True when the last update moved the scan by less than ``tolerance_mm``.
     sigma_mm : float
-        Robust scale of the residuals at the final pose, ``1.4826 * median |d|`` (mm), floored at
+        Robust scale of the residuals at the final pose, ``quantile(|d|, 0.25) / 0.31864`` (mm), floored at
         ``min_sigma_mm``.
     inlier_mm : float
         Distance below which a point counted as an inlier (mm).
@@ -199,7 +202,7 @@ def _irls(
         k = int(active.sum())
         plane[active] = found.plane_mm.reshape(k, n)
         distance[active] = found.distance_mm.reshape(k, n)
-        sigma[active] = np.maximum(MAD_TO_SIGMA * np.median(distance[active], axis=1), min_sigma_mm)
+        sigma[active] = np.maximum(SCALE_FACTOR * np.quantile(distance[active], SCALE_QUANTILE, axis=1), min_sigma_mm)
         return q, found.normals.reshape(k, n, 3)
 
     active = np.ones(K, dtype=bool)
@@ -373,7 +376,7 @@ def refine(
         Points farther than this from the CAD never take part (mm). Default: no hard limit, the robust
         kernel alone decides.
     kernel : {"tukey", "huber", "none"}
-        Robust weight on each point's distance, with scale ``sigma = 1.4826 * median |d|`` re-estimated
+        Robust weight on each point's distance, with scale ``sigma = quantile(|d|, 0.25) / 0.31864`` re-estimated
         every iteration (floored at ``min_sigma_mm``): Tukey's biweight (``c = 4.685 sigma``, points
         beyond get weight 0: defects and clutter do not pull), Huber (``k = 1.345 sigma``), or none.
     trim_fraction : float, optional
@@ -456,7 +459,7 @@ def refine(
 
 def _robust_sigma(points: np.ndarray, sampled: SampledSurface, pose: Rigid3, min_sigma_mm: float) -> float:
     found = sampled.closest_centered(pose.apply(points) - sampled.origin_mm)
-    return max(MAD_TO_SIGMA * float(np.median(found.distance_mm)), min_sigma_mm)
+    return max(SCALE_FACTOR * float(np.quantile(found.distance_mm, SCALE_QUANTILE)), min_sigma_mm)
 
 
 _ENGINE_ROUNDS = 4  # scale re-estimations between engine calls (the engines keep their kernel fixed)

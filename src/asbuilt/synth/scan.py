@@ -18,7 +18,8 @@ may not within about ``|v|`` of a sharp CAD edge, so such points are flagged ``n
 benchmark leaves them out of the error statistics. Range noise (Gaussian, along the ray) is added
 after, and is not part of the truth.
 
-Clutter (a small box elsewhere on the table) and outliers (uniform in a box 1.5x the part's) are
+Clutter (a small box elsewhere on the table) and outliers (uniform in the scanned volume: over the
+table, up to above the part) are
 added with their own labels, and everything is finally expressed in a random *scanner* frame, so
 the truth pose ``cad_from_scan`` is what an alignment must find.
 """
@@ -256,8 +257,9 @@ def scan_cad(
     label = np.where(object_id == 1, LABEL_PART, np.where(object_id == 0, LABEL_TABLE, LABEL_CLUTTER)).astype(np.int8)
     n_out = round(outlier_fraction / (1.0 - outlier_fraction) * len(points_w))
     if n_out:
-        box_low = np.array([-0.75 * extent[0], -0.75 * extent[1], 0.0])
-        box_high = np.array([0.75 * extent[0], 0.75 * extent[1], 1.5 * extent[2]])
+        # spread over the scanned volume: the table's extent, up to above the part
+        box_low = np.array([-half_table, -half_table, 0.0])
+        box_high = np.array([half_table, half_table, max(1.5 * extent[2], 0.5 * max(extent[0], extent[1]))])
         points_w = np.vstack([points_w, gen.uniform(box_low, box_high, (n_out, 3))])
         label = np.concatenate([label, np.full(n_out, LABEL_OUTLIER, np.int8)])
         deviation = np.concatenate([deviation, np.full(n_out, np.nan)])
