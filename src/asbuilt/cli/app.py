@@ -52,9 +52,10 @@ app.command("inspect")(inspect_command)
 app.command("synth")(synth_command)
 app.command("demo")(demo_command)
 # photo gauging (issue 3): measure, mat, calibrate camera, reverse
-from asbuilt.cli.measure import calibrate_app, mat_command, measure_command  # noqa: E402
+from asbuilt.cli.measure import calibrate_app, mat_command, measure_command, reverse_command  # noqa: E402
 
 app.command("measure")(measure_command)
+app.command("reverse")(reverse_command)
 app.command("mat")(mat_command)
 app.add_typer(calibrate_app, name="calibrate")
 

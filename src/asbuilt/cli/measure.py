@@ -130,3 +130,57 @@ def calibrate_camera_command(
         K = result.intrinsics.K
         _console.info(f"{len(result.per_view)} views, RMS {result.rms_px:.3f} px, fx {K[0, 0]:.2f} fy {K[1, 1]:.2f} "
                       f"cx {K[0, 2]:.2f} cy {K[1, 2]:.2f}; wrote {out}")
+
+
+def reverse_command(
+    top: Annotated[Path, typer.Option("--top", help="Photo from above (the part's x, y).")],
+    front: Annotated[Path | None, typer.Option("--front", help="Photo from the front (x, z).")] = None,
+    side: Annotated[Path | None, typer.Option("--side", help="Photo from the side, camera at +x (y, z).")] = None,
+    reference: Annotated[
+        str | None, typer.Option("--reference", help="circle:DIAMETER_MM: a round sticker seen in every view.")
+    ] = None,
+    markers: Annotated[str | None, typer.Option("--markers", help="ArUco mat layout JSON seen in every view.")] = None,
+    board: Annotated[str | None, typer.Option("--board", help="checker:... or charuco:... seen in every view.")] = None,
+    reference_color: Annotated[
+        str | None, typer.Option("--reference-color", help="Sticker colour: red, green, blue, ..., #rrggbb.")
+    ] = None,
+    calibration: Annotated[
+        Path | None, typer.Option("--calibration", help="camera.json from `asbuilt calibrate camera`.")
+    ] = None,
+    mode: Annotated[
+        str, typer.Option("--mode", help="auto, extrude (uniform section: top profile x thickness) or intersect "
+                                         "(silhouettes).")
+    ] = "auto",
+    tolerance: Annotated[
+        float | None, typer.Option("--tolerance", help="Chord tolerance of the fitted primitives, mm.")
+    ] = None,
+    out: Annotated[Path, typer.Option("--out", help="Run folder (replaced when the run succeeds).")] = Path("reverse"),
+    json_output: Annotated[bool, typer.Option("--json", help="Print reverse.json on stdout.")] = False,
+) -> None:
+    """Rebuild a part from its top and front (+ side) photos: part.step, part.stl, reverse.json, report."""
+    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.pipelines.measure import parse_reference
+    from asbuilt.pipelines.reverse import MODES, reverse_views, write_reverse
+
+    _console.set_json_mode(json_output)
+    if mode not in MODES:
+        raise InputError(f"--mode {mode!r}: use one of {', '.join(MODES)}")
+    if front is None and side is None:
+        raise InputError("reverse needs --front or --side besides --top", hint="give --front (and --side)")
+    spec = parse_reference(reference, markers, board, color=reference_color)
+    photos = {name: path for name, path in (("top", top), ("front", front), ("side", side)) if path is not None}
+    with _console.progress("reverse engineering") as progress:
+        model, result = reverse_views(photos, spec, calibration=calibration, mode=mode, tolerance_mm=tolerance,
+                                      progress=progress)
+    with staged_output_dir(out) as staging:
+        write_reverse(staging, model, result)
+    for warning in model.warnings:
+        _console.warn(warning)
+    if json_output:
+        _console.out(model.to_json())
+        return
+    size = model.solid["size_mm"]
+    thickness = model.method["thickness_mm"]
+    _console.info(f"solid ({model.method['mode']}{'' if thickness is None else f', thickness {thickness:.3f} mm'}): "
+                  f"{size[0]:.3f} x {size[1]:.3f} x {size[2]:.3f} mm, volume {model.solid['volume_mm3']:.0f} mm³")
+    _console.info(f"report: {Path(out).resolve() / 'report.html'}")

@@ -162,17 +162,25 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     ring = cv2.dilate(candidates.astype(np.uint8), np.ones((31, 31), np.uint8)).astype(bool) & sure_bg & ~excluded
     if ring.sum() < 50:
         ring = sure_bg & ~excluded
-    samples = lab[ring]
-    if len(samples) > 20000:
-        samples = samples[np.random.default_rng(rng).choice(len(samples), 20000, replace=False)]
+    ys, xs = np.nonzero(ring)
+    if len(ys) > 20000:
+        pick = np.random.default_rng(rng).choice(len(ys), 20000, replace=False)
+        ys, xs = ys[pick], xs[pick]
+    samples = lab[ys, xs]
     k = int(min(6, max(1, len(samples) // 50)))
     cv2.setRNGSeed(int(rng))
     _, labels_k, centres = cv2.kmeans(samples, k, None, (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 20, 0.5),
                                       2, cv2.KMEANS_PP_CENTERS)
     share = np.bincount(labels_k.ravel(), minlength=k) / len(samples)
-    if (share >= 0.1).any():  # small clusters are parts reaching into the border band, not background
-        samples = samples[share[labels_k.ravel()] >= 0.1]
-        centres = centres[share >= 0.1]
+    # small clusters are parts reaching into the border band, not background, unless they run along two
+    # sides of the image (a table's far edge or a horizon seen from the side of the part)
+    sides = np.stack([ys < band, ys >= sh - band, xs < band, xs >= sw - band])
+    on_sides = np.array([[(sides[j] & (labels_k.ravel() == c)).sum() >= max(5, 0.02 * sides[j].sum())
+                          for j in range(4)] for c in range(k)]).sum(axis=1)
+    keep = (share >= 0.1) | (on_sides >= 2)
+    if keep.any():
+        samples = samples[keep[labels_k.ravel()]]
+        centres = centres[keep]
     dist = np.min(np.linalg.norm(lab[..., None, :] - centres[None, None, :, :], axis=-1), axis=-1)
     bg_dist = np.min(np.linalg.norm(samples[:, None, :] - centres[None, :, :], axis=-1), axis=-1)
     threshold = max(12.0, float(np.quantile(bg_dist, 0.99)) * 1.5)
@@ -224,12 +232,20 @@ def _filled_inside(mask: np.ndarray, polygons: tuple[np.ndarray, ...] | list[np.
     """The polygons' areas that are surrounded by the mask (a sticker on the part)."""
     import cv2
 
-    poly = _polygon_mask(mask.shape, list(polygons), 1.0)
-    grown = cv2.dilate(poly.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
-    ring = grown & ~poly
-    if ring.sum() and mask[ring].mean() > 0.8:
-        return grown
-    return np.zeros_like(mask)
+    out = np.zeros_like(mask)
+    for polygon in polygons:
+        poly = _polygon_mask(mask.shape, [polygon], 1.0)
+        grown = cv2.dilate(poly.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+        ring = grown & ~poly
+        if not (ring.sum() and mask[ring].mean() > 0.6):
+            continue
+        # a sticker near the part's edge: GrabCut may also drop the thin strip between it and the edge
+        k = max(3, round(0.25 * math.sqrt(poly.sum() / math.pi)))
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
+        closed = cv2.morphologyEx((mask | grown).astype(np.uint8), cv2.MORPH_CLOSE, disc).astype(bool)
+        near = cv2.dilate(grown.astype(np.uint8), disc, iterations=2).astype(bool)
+        out |= grown | (closed & near)
+    return out
 
 
 def _fill_small_holes(mask: np.ndarray, min_hole_px: int) -> np.ndarray:
