@@ -227,7 +227,7 @@ def clean_scan(
     spacing_mm: float | None = None,
     remove_plane: bool = True,
     crop: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
-    min_neighbours: int = 4,
+    min_neighbours: int = 2,
     rng: np.random.Generator | int | None = None,
 ) -> CleanupResult:
     """Decide which scan points belong to the part: crop, outliers, support plane, main cluster.
