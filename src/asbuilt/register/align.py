@@ -241,7 +241,7 @@ def align_scan_to_cad(
     voxel_mm: float | None = None,
     n_ransac: int = 3,
     candidate_points: int = 2000,
-    max_points: int = 200_000,
+    max_points: int = 50_000,
     min_fitness: float = 0.25,
     kernel: Kernel = "tukey",
     convergence_mm: float | None = None,
