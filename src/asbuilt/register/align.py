@@ -276,7 +276,8 @@ def align_scan_to_cad(
         Robust kernel of the ICP (see :func:`asbuilt.register.icp.refine`).
     convergence_mm : float, optional
         Convergence threshold of the final refinement: stop when an update moves the scan by less than
-        this (mm); default ``1e-8 ×`` the CAD's diagonal. Not an inspection tolerance.
+        this (mm) or than ``icp.STEP_PER_SIGMA`` of the noise; default ``1e-8 ×`` the CAD's diagonal. Not an
+        inspection tolerance.
 
     Returns
     -------
@@ -358,9 +359,8 @@ def align_scan_to_cad(
 
     # converge on a subset first: the full-resolution pass then needs only a few iterations
     mid = full if full.shape[0] <= MID_POINTS else full[gen.choice(full.shape[0], MID_POINTS, replace=False)]
-    mid_tol = max(final_tol, 1e-3 * min(coarse[k].sigma_mm for k in tied)) if convergence_mm is None else final_tol
     mids = refine_batch(mid, surface, [coarse[k].cad_from_scan for k in tied], max_iterations=50,
-                        tolerance_mm=mid_tol, kernel=kernel, start_sigma_mm=tau)
+                        tolerance_mm=final_tol, kernel=kernel, start_sigma_mm=tau)
     # only the poses still tied after converging on the subset go on to the full resolution
     tau_mid = _tau(mids, diagonal)
     scored_mid = _score([_with_inlier(m, tau_mid) for m in mids], mid, cad_samples, tau_mid, cover_mm)
@@ -368,15 +368,12 @@ def align_scan_to_cad(
     still = [best_mid] + [j for j in range(len(mids)) if j != best_mid
                           and scored_mid.score[j] - scored_mid.score[best_mid] < _margin(scored_mid, best_mid, j)]
     tied, mids = [tied[j] for j in still], [mids[j] for j in still]
-    # On noisy data re-weighting keeps moving the pose by tiny amounts: steps below a thousandth of the
-    # noise are far inside the pose's own uncertainty (~sigma / sqrt(N)) and end the refinement.
-    full_tol = max(final_tol, 1e-3 * min(m.sigma_mm for m in mids)) if convergence_mm is None else final_tol
     finals = refine_batch(
         full,
         surface,
         [m.cad_from_scan for m in mids],
         max_iterations=50,
-        tolerance_mm=full_tol,
+        tolerance_mm=final_tol,
         kernel=kernel,
         start_sigma_mm=max(m.sigma_mm for m in mids),
     )

@@ -44,6 +44,8 @@ HUBER_K = 1.345
 #: lower quartile rather than the median: the scale stays that of the part's own points while up to 75 %
 #: of the points are stray (dense outlier clouds next to a part), where the median would follow them.
 SCALE_QUANTILE = 0.25
+#: iterations also end when a step moves the scan by less than this share of the residuals' scale
+STEP_PER_SIGMA = 1e-3
 SCALE_FACTOR = 1.0 / 0.31864  # the half-normal's lower quartile is 0.31864 sigma
 #: inliers are the points within INLIER_SIGMAS robust sigmas (and within max_correspondence_mm).
 INLIER_SIGMAS = 3.0
@@ -234,7 +236,9 @@ def _irls(
         b[idx] = np.einsum("kij,kj->ki", dR, b[idx]) + shift
         iterations[idx] += 1
         step = np.linalg.norm(shift, axis=1) + length * np.linalg.norm(omega, axis=1)
-        done = (step < tolerance_mm) & (annealed <= sigma[idx])
+        # on noisy data re-weighting keeps nudging the pose: steps below a thousandth of the noise lie far
+        # inside the pose's own uncertainty (~sigma / sqrt(n)) and end the iterations too
+        done = (step < np.maximum(tolerance_mm, STEP_PER_SIGMA * sigma[idx])) & (annealed <= sigma[idx])
         converged[idx[done]] = True
         active[idx[done]] = False
     evaluate(np.ones(K, dtype=bool))
@@ -385,7 +389,8 @@ def refine(
         Iteration limit.
     tolerance_mm : float
         Stop when an update moves the scan by less than this (translation plus rotation times the CAD's
-        half-diagonal), mm. The default converges to well below a micrometre on noiseless data.
+        half-diagonal), mm, or by less than ``STEP_PER_SIGMA`` times the residuals' robust scale. The
+        default converges to well below a micrometre on noiseless data.
     min_sigma_mm : float
         Floor of the robust scale (mm): a scanner resolution below which residuals are not told apart.
     start_sigma_mm : float, optional
