@@ -4,16 +4,17 @@
     python -m benchmarks.measure_bench --quick    # 4 small photos, no speed curve (development)
     python -m benchmarks.measure_bench job PHOTO.npz REPEATS   # one speed job in this process (used by the table)
 
-**Photos.** 44 renders from :mod:`asbuilt.synth` (seeded, :func:`_case`): plates with holes, flat
-L brackets with holes, slotted bars and rounded plates with holes, of random sizes, lying on an
-ArUco mat (A4 with 30 mm markers or A5 with 20 mm markers, with or without the paper sheet, so that
-the part lies on the textured table) or, for 12 photos, beside a red circle sticker of 20–30 mm on
-the textured table. 2.0–5.0 MP cameras with Brown–Conrady distortion; tilt 0–25° with the mat,
-0–0.5° with the sticker. Every photo has optical blur (0.5–1.3 px), Poisson–Gaussian noise, gamma,
-vignetting; half are JPEG-coded (quality 75–95); the lighting is one of: light beside the camera,
-a side light at 35–55° elevation casting hard shadows, a close light with distance fall-off
-(uneven), or two lights. The measurement gets the camera calibration (``--calibration``) and the
-part's thickness (``--thickness``), as a user would give them.
+**Photos.** 44 renders from :mod:`asbuilt.synth` (seeded, :func:`_case`): plates with holes, flat L
+brackets with holes, slotted bars and rounded plates with holes, of random sizes, lying on an ArUco mat
+(A4 with 30 mm markers or A5 with 20 mm markers, with the paper sheet or without it, so that the part
+lies on the textured table, at random; the table is a brown wood-like noise texture of random scale and
+contrast, the part grey metal with its own texture) or, for 12 photos, beside a red circle sticker of
+20–30 mm on the textured table. 2.0–5.0 MP cameras with Brown–Conrady distortion; tilt 0–25° with the
+mat, 0–0.5° with the sticker. Every photo has optical blur (0.5–1.3 px), Poisson–Gaussian noise, gamma,
+vignetting; about half are JPEG-coded (quality 75–95); the lighting is one of: light beside the camera,
+a side light at 35–55° elevation casting hard shadows, a close light with distance fall-off (uneven), or
+two lights. The measurement gets the camera calibration (``--calibration``) and the part's thickness
+(``--thickness``), as a user would give them.
 
 **Truth.** The part's exact top profile placed in the world; width and height of its minimum-area
 rectangle (shapely's ``oriented_envelope``), hole diameters. Holes are matched to the measured ones
@@ -239,7 +240,8 @@ def _case(index: int, *, quick: bool = False) -> dict[str, Any]:
     material = Material(np.array([grey, grey * 1.02, grey * 1.06]), specular=0.25, shininess=30.0, texture="noise",
                         texture_scale_mm=2.5, texture_contrast=float(gen.uniform(0.1, 0.3)),
                         texture_seed=int(gen.integers(1 << 30)))
-    table_rgb = np.array([gen.uniform(0.35, 0.6), gen.uniform(0.3, 0.5), gen.uniform(0.2, 0.4)])
+    wood = float(gen.uniform(0.4, 0.65))  # a brown, wood-like table: textured, and not the part's grey
+    table_rgb = np.array([wood, wood * gen.uniform(0.72, 0.82), wood * gen.uniform(0.5, 0.62)])
     table = Table(Material(table_rgb, texture="noise", texture_scale_mm=float(gen.uniform(4.0, 15.0)),
                            texture_contrast=float(gen.uniform(0.2, 0.45)), texture_seed=int(gen.integers(1 << 30))),
                   half_size_mm=np.array([900.0, 900.0]))
@@ -264,7 +266,7 @@ def _case(index: int, *, quick: bool = False) -> dict[str, Any]:
         tilt = float(25.0 * (index % 8) / 7.0 * gen.uniform(0.85, 1.0))
         mat = "A5" if small else "A4"
         layout = aruco_mat_layout(mat, marker_mm=20.0 if small else 30.0)
-        sheet = index % 2 == 0
+        sheet = bool(gen.uniform() < 0.5)
         world_from_mat = world_from_mat_centered(layout, 0.0, 0.0, float(gen.uniform(-0.05, 0.05)))
         markers = markers_from_layout(layout, world_from_mat, sheet=sheet)
         corners = np.vstack([m["corners_mm"] for m in layout["markers"]])
@@ -280,7 +282,7 @@ def _case(index: int, *, quick: bool = False) -> dict[str, Any]:
     options = {"supersample": 4, "blur_sigma_px": float(gen.uniform(0.5, 1.3)),
                "noise": SensorNoise(float(gen.uniform(2000.0, 6000.0)), float(gen.uniform(3.0, 6.0))),
                "vignetting": float(gen.uniform(0.1, 0.4)), "gamma": 2.2,
-               "jpeg_quality": int(gen.integers(75, 96)) if index % 2 else None}
+               "jpeg_quality": int(gen.integers(75, 96)) if gen.uniform() < 0.5 else None}
     info.update(tilt_deg=round(tilt, 3), light=light, blur_sigma_px=round(options["blur_sigma_px"], 3),
                 jpeg_quality=options["jpeg_quality"])
     return {"info": info, "scene": scene, "camera": camera, "options": options, "truth": truth,
@@ -506,7 +508,7 @@ def _summary(rows: list[dict[str, Any]], prefix: str = "") -> dict[str, Any]:
 
 
 def _accuracy(quick: bool) -> list[dict[str, Any]]:
-    indices = [0, 5, 10, N_ARUCO + 1] if quick else list(range(N_ARUCO + N_CIRCLE))
+    indices = [0, 7, 10, N_ARUCO + 2] if quick else list(range(N_ARUCO + N_CIRCLE))
     rows = []
     for i in indices:
         case = _case(i, quick=quick)
