@@ -2,6 +2,7 @@
 
     python -m benchmarks.measure_bench            # everything; JSON in benchmarks/results/measure.json
     python -m benchmarks.measure_bench --quick    # 4 small photos, no speed curve (development)
+    python -m benchmarks.measure_bench --summary-only   # the tables again from results/measure.json
     python -m benchmarks.measure_bench job PHOTO.npz REPEATS   # one speed job in this process (used by the table)
 
 **Photos.** 44 renders from :mod:`asbuilt.synth` (seeded, :func:`_case`): plates with holes, flat L
@@ -712,12 +713,24 @@ def _square_stats(mapping: Any, px: np.ndarray, obj: np.ndarray, square_mm: floa
 
 # --------------------------------------------------------------------------- main
 
-def main(quick: bool = False) -> None:
-    rows = _accuracy(quick)
-    speed = [] if quick else _speed()
-    real = _real()
+def _by_light(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Median |relative error| of width and height per lighting (ours and Otsu's), to show what shadows do."""
+    out = []
+    for light in LIGHTS:
+        entry: dict[str, Any] = {"light": light}
+        for prefix, label in (("", "asbuilt"), ("otsu_", "otsu")):
+            sub = [r for r in rows if r["light"] == light and f"{prefix}width_rel" in r]
+            rel = [r[f"{prefix}width_rel"] for r in sub] + [r[f"{prefix}height_rel"] for r in sub]
+            entry[f"{label}_photos"] = len(sub)
+            entry[f"{label}_median_rel_%"] = None if not rel else 100 * _abs_median(rel)  # type: ignore[operator]
+        out.append(entry)
+    return out
+
+
+def _report(rows: list[dict[str, Any]], speed: list[dict[str, Any]], real: list[dict[str, Any]], name: str) -> None:
+    """Summarise, write ``benchmarks/results/NAME.json`` and print the tables."""
     summary: dict[str, Any] = {"asbuilt": _summary(rows), "opencv_otsu": _summary(rows, "otsu_"),
-                               "opencv_canny": _summary(rows, "canny_"),
+                               "opencv_canny": _summary(rows, "canny_"), "by_light": _by_light(rows),
                                "failures": [{"index": r["index"], "failed": r["failed"]}
                                             for r in rows if "failed" in r]}
     if speed:
@@ -731,7 +744,6 @@ def main(quick: bool = False) -> None:
                                   "median_rel_error_pct": float(statistics.median(r["median_rel_error_pct"]
                                                                                   for r in real_ok)),
                                   "worst_rel_error_pct": float(max(r["worst_rel_error_pct"] for r in real_ok))}
-    name = "measure_quick" if quick else "measure"
     path = write_results(name, rows, summary={**summary, "speed": speed, "real": real})
     table = []
     for label, key in (("asbuilt", "asbuilt"), ("opencv otsu", "opencv_otsu"), ("opencv canny", "opencv_canny")):
@@ -746,6 +758,8 @@ def main(quick: bool = False) -> None:
     print_table("width/height relative error and holes (|error| medians; circle = sticker-scaled photos)", table,
                 ["method", "reference", "photos", "median_rel_%", "worst_rel_%", "hole_d_med_mm",
                  "hole_d_med_<=0.12mm/px", "holes", "false_holes", "false_parts"])
+    print_table("median |relative error| of width and height by lighting", summary["by_light"],
+                ["light", "asbuilt_photos", "asbuilt_median_rel_%", "otsu_photos", "otsu_median_rel_%"])
     if speed:
         print_table("speed on one core (median of repeats; fresh process per size)", speed,
                     ["size", "measure_s", "s_per_mp", "reference_s", "opencv_peer_s", "ratio_to_opencv",
@@ -757,8 +771,25 @@ def main(quick: bool = False) -> None:
     print(f"\nwrote {path}")
 
 
+def main(quick: bool = False) -> None:
+    rows = _accuracy(quick)
+    speed = [] if quick else _speed()
+    real = _real()
+    _report(rows, speed, real, "measure_quick" if quick else "measure")
+
+
+def resummarize(name: str = "measure") -> None:
+    """Recompute the summary and the tables of a saved run (``--summary-only``) without measuring again."""
+    from benchmarks.common import RESULTS
+
+    saved = json.loads((RESULTS / f"{name}.json").read_text())
+    _report(saved["rows"], saved["summary"].get("speed", []), saved["summary"].get("real", []), name)
+
+
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "job":
         print(json.dumps(_speed_job(sys.argv[2], int(sys.argv[3]))))
+    elif "--summary-only" in sys.argv:
+        resummarize("measure_quick" if "--quick" in sys.argv else "measure")
     else:
         main(quick="--quick" in sys.argv)
