@@ -64,8 +64,9 @@ class DemoResult:
     seconds: float
 
 
-#: the demo's nominal part: a 80 x 50 x 20 mm block with a 16 mm bore and an 8 mm hole (build123d)
+#: the symmetric tolerance the demo inspects against (mm); its defects exceed it on purpose
 DEMO_TOLERANCE_MM = 0.1
+#: range noise of the demo's synthetic scan (standard deviation along each ray, mm)
 DEMO_NOISE_MM = 0.01
 
 
