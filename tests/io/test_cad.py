@@ -271,3 +271,26 @@ def test_nist_step_part(shared_data: Path, name: str, units: str, faces: int) ->
     assert tri.is_watertight
     assert part.mesh.area_mm2() == pytest.approx(part.shape.area, rel=1e-3)
     assert tri.volume == pytest.approx(part.shape.volume, rel=1e-3)
+
+
+def test_reading_and_measuring_a_step_part_does_not_load_build123d(step_file: Path) -> None:
+    """``import build123d`` costs ~1.5 s; reading, deviations and per-face statistics need OCP only."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from asbuilt.io import read_cad\n"
+        "from asbuilt.compare import signed_distances, face_statistics, NominalSurface\n"
+        f"part = read_cad({str(step_file)!r})\n"
+        "surface = NominalSurface(part)\n"
+        "result = signed_distances(np.array([[15.0, 0.0, 10.5], [20.5, 0.0, 0.0]]), surface)\n"
+        "rows = face_statistics(result, surface)\n"
+        "assert abs(result.distance_mm[0] - 0.5) < 1e-9 and abs(result.distance_mm[1] - 0.5) < 1e-9\n"
+        "assert len(rows) == part.n_faces\n"
+        "print('build123d' in sys.modules)"
+    )
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert loaded == "False"
+    part = read_cad(step_file)
+    assert part.faces[0].wrapped.IsSame(part.brep_faces[0]) and part.shape.volume > 0  # build123d on request

@@ -171,14 +171,14 @@ def scan_coverage(
     if not total > 0.0:
         raise InputError("scan_coverage: the nominal surface has no area")
     gen = _generator(rng)
-    face_ids = None if isinstance(nominal, Mesh) else np.asarray(nominal.face_ids, dtype=np.int64)
-    if face_ids is None:
+    if isinstance(nominal, Mesh):
         sample_points = _sample_triangles(tri, area, int(samples), gen)
         sample_face = np.full(sample_points.shape[0], -1, dtype=np.int64)
         weight = np.full(sample_points.shape[0], total / sample_points.shape[0])
         n_faces = 0
     else:
-        n_faces = len(nominal.faces)
+        face_ids = np.asarray(nominal.face_ids, dtype=np.int64)
+        n_faces = nominal.n_faces
         face_area = np.bincount(face_ids, weights=area, minlength=n_faces)
         chunks, faces_of, weights = [], [], []
         for index in range(n_faces):
@@ -215,7 +215,7 @@ def scan_coverage(
     covered_pct = float(100.0 * weight[covered].sum() / weight.sum())
     hausdorff = float(distance[covered].max()) if covered.any() else None
     face_pct = None
-    if face_ids is not None:
+    if not isinstance(nominal, Mesh):
         w_all = np.bincount(sample_face, weights=weight, minlength=n_faces)
         w_cov = np.bincount(sample_face[covered], weights=weight[covered], minlength=n_faces)
         face_pct = np.divide(100.0 * w_cov, w_all, out=np.zeros(n_faces), where=w_all > 0)

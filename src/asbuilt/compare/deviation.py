@@ -58,7 +58,7 @@ class DeviationResult:
     triangle_id : (N,) int64
         Closest triangle of the nominal mesh; -1 for NaN input rows.
     face_id : (N,) int64
-        B-rep face (index into ``CadPart.faces``) of the closest triangle; -1 for meshes and NaN rows.
+        B-rep face (index into ``CadPart.brep_faces``) of the closest triangle; -1 for meshes and NaN rows.
     feature : (N,) int8
         Where the mesh's closest point lies on its triangle: 0 inside, 1-3 on an edge, 4-6 on a
         vertex; -1 for NaN rows.
@@ -144,7 +144,8 @@ class NominalSurface:
             if exact:
                 from asbuilt.compare._exact import ExactFaces
 
-                self.exact_faces = ExactFaces(cad.faces, self.face_ids, self.query, float(cad.chordal_tolerance_mm))
+                self.exact_faces = ExactFaces(cad.brep_faces, self.face_ids, self.query,
+                                              float(cad.chordal_tolerance_mm))
 
     @property
     def method(self) -> Method:

@@ -141,7 +141,7 @@ def face_statistics(
     from asbuilt.compare.deviation import NominalSurface
 
     cad = surface.surface if isinstance(surface, NominalSurface) else surface
-    faces = getattr(cad, "faces", None)
+    faces = getattr(cad, "brep_faces", None)
     if faces is None:
         raise InvalidValueError("face_statistics: the nominal is a mesh; per-face statistics need a CAD part (STEP)")
     n_faces = len(faces)

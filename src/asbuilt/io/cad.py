@@ -1,8 +1,9 @@
 """Exact CAD in and out: STEP and IGES read into a :class:`~asbuilt.cad.CadPart`, STEP written.
 
 Engines: OCCT through OCP (``STEPControl_Reader``, ``IGESControl_Reader``, ``BRepMesh_IncrementalMesh``,
-``STEPControl_Writer``); shapes are handed out as build123d objects. Both load only when a function
-here is called (``import build123d`` takes seconds).
+``STEPControl_Writer``). Reading and tessellating use OCP alone; the :class:`~asbuilt.cad.CadPart`
+hands its shape out as build123d objects on request (``import build123d`` takes seconds). The
+engines load only when a function here is called.
 
 Units. STEP and IGES files declare their length unit, and OCCT converts their coordinates to
 millimetres on reading: the file's unit is honoured by default (``units=None``) and recorded in
@@ -192,8 +193,9 @@ def read_cad(
     Returns
     -------
     CadPart
-        ``shape`` (build123d), ``mesh`` (welded, outward triangles), ``face_ids (F,) int64`` into
-        ``faces`` (``shape.faces()`` order), the tolerances, ``source`` (file name), ``units`` used.
+        ``brep`` (OCP; ``shape`` gives it as build123d), ``mesh`` (welded, outward triangles),
+        ``face_ids (F,) int64`` into ``brep_faces`` (build123d's ``shape.faces()`` order), the
+        tolerances, ``source`` (file name), ``units`` used.
 
     Raises
     ------
@@ -241,26 +243,24 @@ def read_cad(
             )
         declared = units
 
-    from build123d import Shape
-
     with engine_errors(p, "CAD model", hint=_READ_HINT):
-        shape = Shape.cast(topods)
         if factor != 1.0:
-            shape = shape.scale(factor)
-        if not shape.faces():
+            topods = _scaled(topods, factor)
+        faces = _faces_of(topods)
+        if not faces:
             raise InputError(
                 f"{p.name}: the {kind} holds no surfaces (only curves, points or annotations)",
                 hint="export the solid or surface model, not a wireframe or drawing",
             )
-        box = shape.bounding_box()
-    check_extent_plausible(float(box.diagonal), source=p.name, declared=declared)
+        diagonal = _box_diagonal(topods)
+    check_extent_plausible(diagonal, source=p.name, declared=declared)
     with engine_errors(p, "CAD model", hint=_READ_HINT):
-        mesh, face_ids, faces = _tessellate(shape, chordal_tolerance_mm, angular_tolerance_deg, p.name)
+        mesh, face_ids = _tessellate(topods, faces, chordal_tolerance_mm, angular_tolerance_deg, p.name)
     return CadPart(
-        shape=shape,
+        brep=topods,
         mesh=mesh,
         face_ids=face_ids,
-        faces=faces,
+        brep_faces=faces,
         chordal_tolerance_mm=chordal_tolerance_mm,
         angular_tolerance_deg=angular_tolerance_deg,
         source=p.name,
@@ -273,6 +273,44 @@ def _check_tolerances(chordal_tolerance_mm: float, angular_tolerance_deg: float)
         raise InvalidValueError(f"chordal_tolerance_mm must be a positive number, got {chordal_tolerance_mm}")
     if not (math.isfinite(angular_tolerance_deg) and 0.0 < angular_tolerance_deg < 180.0):
         raise InvalidValueError(f"angular_tolerance_deg must lie in (0, 180), got {angular_tolerance_deg}")
+
+
+def _scaled(topods: Any, factor: float) -> Any:
+    """The shape scaled by ``factor`` about the origin (OCCT ``BRepBuilderAPI_Transform``)."""
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_Transform
+    from OCP.gp import gp_Pnt, gp_Trsf
+
+    trsf = gp_Trsf()
+    trsf.SetScale(gp_Pnt(0.0, 0.0, 0.0), factor)
+    return BRepBuilderAPI_Transform(topods, trsf, True).Shape()
+
+
+def _faces_of(topods: Any) -> tuple[Any, ...]:
+    """The shape's faces, each once, in the order build123d's ``Shape.faces()`` lists them.
+
+    That is the order of a ``TopExp_Explorer`` walk, a face met again (the same face reached through
+    another shell) keeping its first place; build123d does the same, so face ids agree between the two.
+    """
+    from OCP.TopAbs import TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopoDS import TopoDS
+
+    unique: dict[int, Any] = {}
+    explorer = TopExp_Explorer(topods, TopAbs_ShapeEnum.TopAbs_FACE)
+    while explorer.More():
+        unique[hash(explorer.Current())] = explorer.Current()
+        explorer.Next()
+    return tuple(TopoDS.Face(face) for face in unique.values())
+
+
+def _box_diagonal(topods: Any) -> float:
+    """Diagonal of the shape's axis-aligned bounding box (mm)."""
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRepBndLib import BRepBndLib
+
+    box = Bnd_Box()
+    BRepBndLib.Add_s(topods, box, False)
+    return math.sqrt(box.SquareExtent())
 
 
 def _as_shape(shape: Any) -> Any:
@@ -321,26 +359,26 @@ def tessellate(
         Not a shape, an empty shape, a shape without faces, or a non-positive tolerance.
     """
     _check_tolerances(chordal_tolerance_mm, angular_tolerance_deg)
-    b3d = _as_shape(shape)
-    if not b3d.faces():
+    topods = _as_shape(shape).wrapped
+    faces = _faces_of(topods)
+    if not faces:
         raise InvalidValueError("tessellate: the shape has no faces")
-    mesh, face_ids, _ = _tessellate(b3d, chordal_tolerance_mm, angular_tolerance_deg, "shape")
-    return mesh, face_ids
+    return _tessellate(topods, faces, chordal_tolerance_mm, angular_tolerance_deg, "shape")
 
 
 def _tessellate(
-    shape: Any, chordal_tolerance_mm: float, angular_tolerance_deg: float, source: str
-) -> tuple[Mesh, np.ndarray, tuple[Any, ...]]:
+    topods: Any, faces: tuple[Any, ...], chordal_tolerance_mm: float, angular_tolerance_deg: float, source: str
+) -> tuple[Mesh, np.ndarray]:
+    """Mesh ``topods`` (OCP shape) with OCCT; triangles tagged with their index in ``faces``."""
     from OCP.BRep import BRep_Tool
     from OCP.BRepMesh import BRepMesh_IncrementalMesh
     from OCP.BRepTools import BRepTools
     from OCP.TopAbs import TopAbs_Orientation
     from OCP.TopLoc import TopLoc_Location
 
-    BRepTools.Clean_s(shape.wrapped)
+    BRepTools.Clean_s(topods)
     with _occt_quiet():
-        BRepMesh_IncrementalMesh(shape.wrapped, chordal_tolerance_mm, False, math.radians(angular_tolerance_deg), True)
-    faces = tuple(shape.faces())
+        BRepMesh_IncrementalMesh(topods, chordal_tolerance_mm, False, math.radians(angular_tolerance_deg), True)
     points: list[np.ndarray] = []
     triangles: list[np.ndarray] = []
     ids: list[np.ndarray] = []
@@ -348,7 +386,7 @@ def _tessellate(
     missing = 0
     for index, face in enumerate(faces):
         location = TopLoc_Location()
-        tri = BRep_Tool.Triangulation_s(face.wrapped, location)
+        tri = BRep_Tool.Triangulation_s(face, location)
         if tri is None or tri.NbTriangles() == 0:
             missing += 1
             continue
@@ -356,7 +394,7 @@ def _tessellate(
         matrix = np.array([[trsf.Value(r, c) for c in range(1, 5)] for r in range(1, 4)])
         nodes = np.array([tri.Node(i).Coord() for i in range(1, tri.NbNodes() + 1)], dtype=np.float64)
         corners = np.array([tri.Triangle(i).Get() for i in range(1, tri.NbTriangles() + 1)], dtype=np.int64) - 1
-        if face.wrapped.Orientation() == TopAbs_Orientation.TopAbs_REVERSED:
+        if face.Orientation() == TopAbs_Orientation.TopAbs_REVERSED:
             corners = corners[:, [0, 2, 1]]
         points.append(nodes @ matrix[:, :3].T + matrix[:, 3])
         triangles.append(corners + offset)
@@ -371,7 +409,7 @@ def _tessellate(
     if not triangles:
         raise InputError(f"{source}: OCCT produced no triangles for this shape", hint=_READ_HINT)
     vertices, faces_idx, keep = _weld(np.vstack(points), np.vstack(triangles))
-    return Mesh(vertices, faces_idx), np.concatenate(ids)[keep], faces
+    return Mesh(vertices, faces_idx), np.concatenate(ids)[keep]
 
 
 def _weld(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
