@@ -1,13 +1,16 @@
 """Point-cloud clean-up before alignment: outliers, the support plane, clutter, a crop box.
 
-The engines are Open3D's (statistical outlier removal, RANSAC plane segmentation, DBSCAN); this module
-turns their index lists into masks over the *whole* input (NaN rows included) so that results keep
-the input's order and count (the ``deviations.ply`` contract).
+The engines are Open3D's (statistical outlier removal, RANSAC plane segmentation) and SciPy's (k-d
+trees, connected components of the voxel grid: Open3D's DBSCAN, tried first, took ~3x longer for
+the same clusters on million-point scans); this module turns their results into masks over the
+*whole* input (NaN rows included) so that results keep the input's order and count (the
+``deviations.ply`` contract).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -168,28 +171,32 @@ def main_cluster_mask(
     points_mm: npt.ArrayLike,
     *,
     eps_mm: float,
-    min_points: int = 10,
     choose: Literal["largest", "central"] = "largest",
 ) -> np.ndarray:
-    """(N,) bool: the points of one DBSCAN cluster (the largest, or the one nearest the centroid)."""
+    """(N,) bool: the points of one connected cluster (the most points, or the one nearest the centroid).
+
+    Points are linked through a voxel grid of cell ``eps_mm / 2``: two points in the same or in
+    neighbouring cells (26-neighbourhood) are connected, so points closer than ``eps_mm / 2`` always
+    are, points farther than ``sqrt(3) eps_mm`` never. This is single-linkage clustering like DBSCAN with
+    ``min_points=1``, at the cost of a sort of the points instead of a radius search around each.
+    """
     points, valid = _finite_rows(points_mm)
-    index = np.flatnonzero(valid)
     keep = np.zeros(len(points), dtype=bool)
-    if index.size == 0:
+    if not valid.any():
         return keep
-    labels = np.asarray(_o3d_cloud(points[index]).cluster_dbscan(eps=eps_mm, min_points=min_points))
-    if labels.max(initial=-1) < 0:
-        keep[index] = True  # no cluster structure: keep everything rather than nothing
-        return keep
-    ids, counts = np.unique(labels[labels >= 0], return_counts=True)
+    if not (math.isfinite(eps_mm) and eps_mm > 0.0):
+        raise InvalidValueError(f"main_cluster_mask: eps_mm must be a positive number, got {eps_mm}")
+    groups = VoxelGroups.of(points, valid, 0.5 * eps_mm)
+    labels = groups.connected_components()
+    sizes = np.bincount(labels, weights=groups.counts)
     if choose == "largest":
-        chosen = ids[np.argmax(counts)]
+        chosen = int(np.argmax(sizes))
     else:
-        centre = np.median(points[index], axis=0)
-        distance = [np.linalg.norm(np.median(points[index[labels == i]], axis=0) - centre) for i in ids]
-        chosen = ids[int(np.argmin(distance))]
-    keep[index[labels == chosen]] = True
-    return keep
+        centre = np.median(points[valid], axis=0)
+        weighted = np.column_stack([np.bincount(labels, weights=groups.centroids[:, k] * groups.counts)
+                                    for k in range(3)]) / sizes[:, None]
+        chosen = int(np.argmin(np.linalg.norm(weighted - centre, axis=1)))
+    return groups.expand(labels == chosen)
 
 
 def crop_box_mask(points_mm: npt.ArrayLike, min_mm: npt.ArrayLike, max_mm: npt.ArrayLike) -> np.ndarray:
@@ -235,9 +242,9 @@ def clean_scan(
     The support plane goes first (RANSAC on everything). The points left are grouped in voxels as
     large as a point's neighbourhood of ~8 points. A voxel whose
     3x3x3 block of voxels holds at most ``min_neighbours`` points is isolated: its points are
-    outliers (a surface, even a defect's, is dense; stray points are not). Clustering runs on the
-    voxel centroids and its verdict applies to every point of a voxel: ~8x fewer points than
-    point-wise, and insensitive to the density changes where several views overlap.
+    outliers (a surface, even a defect's, is dense; stray points are not). The part is then the
+    largest connected cluster (:func:`main_cluster_mask`, linked through voxels of 1.5 scales):
+    clutter standing apart from the part (a fixture, another object) is excluded.
 
     Parameters
     ----------
@@ -246,7 +253,7 @@ def clean_scan(
     spacing_mm : float, optional
         Neighbourhood scale (mm): the typical distance of a point to its 8th nearest neighbour;
         estimated from the data when omitted. Sets the voxel (1 scale), the plane's RANSAC radius
-        (1 scale) and the cluster radius (3 scales).
+        (1 scale) and the cluster link (3 scales).
     remove_plane : bool
         Look for and exclude a support plane.
     crop : (min (3,), max (3,)), optional
@@ -282,8 +289,7 @@ def clean_scan(
     reasons["outlier"] = int((keep & ~inliers).sum())
     keep &= inliers
     if keep.sum() > 10:
-        groups = VoxelGroups.of(points, keep, scale)
-        cluster = groups.expand(main_cluster_mask(groups.centroids, eps_mm=3.0 * scale, min_points=4))
+        cluster = main_cluster_mask(np.where(keep[:, None], points, np.nan), eps_mm=3.0 * scale)
         reasons["clutter"] = int((keep & ~cluster).sum())
         keep &= cluster
     if not keep.any():
@@ -343,6 +349,24 @@ class VoxelGroups:
                     at = np.minimum(np.searchsorted(self.keys, wanted), self.keys.size - 1)
                     total += np.where(self.keys[at] == wanted, self.counts[at], 0)
         return total
+
+    def connected_components(self) -> np.ndarray:
+        """(M,) int64 component label of each voxel, voxels linked to their 26 neighbours."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        sy, sz = int(self.span[1]), int(self.span[2])
+        rows, cols = [], []
+        # 13 of the 26 directions: each neighbouring pair is linked once
+        for dx, dy, dz in [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)][14:]:
+            wanted = self.keys + (dx * sy + dy) * sz + dz
+            at = np.minimum(np.searchsorted(self.keys, wanted), self.keys.size - 1)
+            hit = np.flatnonzero(self.keys[at] == wanted)
+            rows.append(hit)
+            cols.append(at[hit])
+        row, col = np.concatenate(rows), np.concatenate(cols)
+        graph = coo_matrix((np.ones(row.size, np.int8), (row, col)), shape=(self.keys.size,) * 2)
+        return connected_components(graph, directed=False)[1].astype(np.int64)
 
     def expand(self, voxel_mask: np.ndarray) -> np.ndarray:
         """(N,) bool per point from an (M,) bool per voxel (False for points left out)."""
