@@ -104,7 +104,12 @@ _VIEWS = {
 
 
 def _splat(points: np.ndarray, rgb: np.ndarray, view: str, size_px: int) -> np.ndarray:
-    """Orthographic point splatting with a z-buffer: (H, W, 3) uint8 image, white background."""
+    """Orthographic point splatting with a z-buffer: (H, W, 3) uint8 image, white background.
+
+    Each point is first drawn into its own pixel (the nearest point per pixel wins), then every pixel is
+    grown into a square of ``2 radius + 1`` pixels on the image itself, again nearest first: the cost is
+    one sort of the points and a few passes over the image, not a pass over the points per offset.
+    """
     forward, up = (np.asarray(v, dtype=np.float64) for v in _VIEWS[view])
     forward /= np.linalg.norm(forward)
     right = np.cross(forward, up)
@@ -114,20 +119,31 @@ def _splat(points: np.ndarray, rgb: np.ndarray, view: str, size_px: int) -> np.n
     span = max(np.ptp(u), np.ptp(v), 1e-9)
     scale = 0.92 * (size_px - 1) / span
     cx, cy = 0.5 * (u.max() + u.min()), 0.5 * (v.max() + v.min())
-    col = np.round((u - cx) * scale + size_px / 2).astype(np.int64)
-    row = np.round(-(v - cy) * scale + size_px / 2).astype(np.int64)
-    image = np.full((size_px, size_px, 3), 255, np.uint8)
-    zbuf = np.full((size_px, size_px), np.inf)
+    col = np.clip(np.round((u - cx) * scale + size_px / 2), 0, size_px - 1).astype(np.int64)
+    row = np.clip(np.round(-(v - cy) * scale + size_px / 2), 0, size_px - 1).astype(np.int64)
+    pixel = row * size_px + col
+    order = np.lexsort((depth, pixel))  # by pixel, nearest first within a pixel
+    first = np.ones(order.size, bool)
+    first[1:] = pixel[order][1:] != pixel[order][:-1]
+    nearest = order[first]
+    flat_z = np.full(size_px * size_px, np.inf)
+    flat_rgb = np.full((size_px * size_px, 3), 255, np.uint8)
+    flat_z[pixel[nearest]] = depth[nearest]
+    flat_rgb[pixel[nearest]] = rgb[nearest]
+    zbuf, colour = flat_z.reshape(size_px, size_px), flat_rgb.reshape(size_px, size_px, 3)
     radius = max(1, round(1.2 * size_px / np.sqrt(max(len(points), 1)) / 2))
-    order = np.argsort(-depth)  # far first, near last: the nearest colour wins
+    grown_z, image = zbuf.copy(), colour.copy()
     for dr in range(-radius, radius + 1):
         for dc in range(-radius, radius + 1):
-            r, c = row[order] + dr, col[order] + dc
-            ok = (r >= 0) & (r < size_px) & (c >= 0) & (c < size_px)
-            r, c, z, colour = r[ok], c[ok], depth[order][ok], rgb[order][ok]
-            nearer = z <= zbuf[r, c]
-            zbuf[r[nearer], c[nearer]] = z[nearer]
-            image[r[nearer], c[nearer]] = colour[nearer]
+            if dr == 0 and dc == 0:
+                continue
+            # target pixels [r0:r1, c0:c1] receive the source pixels shifted by (dr, dc)
+            r0, r1, c0, c1 = max(dr, 0), size_px + min(dr, 0), max(dc, 0), size_px + min(dc, 0)
+            source_z = zbuf[r0 - dr:r1 - dr, c0 - dc:c1 - dc]
+            target_z = grown_z[r0:r1, c0:c1]
+            nearer = source_z < target_z
+            target_z[nearer] = source_z[nearer]
+            image[r0:r1, c0:c1][nearer] = colour[r0 - dr:r1 - dr, c0 - dc:c1 - dc][nearer]
     return image
 
 
