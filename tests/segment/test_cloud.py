@@ -49,6 +49,39 @@ def test_flat_face_of_part_alone_is_not_a_support_plane(rng: np.random.Generator
     assert fit_support_plane(points, threshold_mm=0.5, rng=rng) is None
 
 
+def _plate_seen_from_above(rng: np.random.Generator) -> np.ndarray:
+    """A 100x80x5 plate (top at z = 5) with a 20x10 boss: its top and sides, as a scanner above sees them."""
+    plate = trimesh.creation.box((100.0, 80.0, 5.0))
+    plate.apply_translation((0.0, 0.0, 2.5))
+    boss = trimesh.creation.box((20.0, 10.0, 4.0))
+    boss.apply_translation((-20.0, 10.0, 7.0))
+    points = []
+    for mesh, count in ((plate, 20000), (boss, 6000)):
+        sampled, face = trimesh.sample.sample_surface_even(mesh, count, seed=3)
+        points.append(sampled[mesh.face_normals[face][:, 2] > -0.5])
+    return np.vstack(points) + rng.normal(0.0, 0.01, (sum(len(p) for p in points), 3))
+
+
+def test_plate_top_face_is_not_a_support_plane_even_with_outliers(rng: np.random.Generator) -> None:
+    part = _plate_seen_from_above(rng)
+    outliers = rng.uniform([-50, -40, 0], [50, 40, 12], (int(0.02 * len(part)), 3))
+    result = clean_scan(np.vstack([part, outliers]), rng=rng)
+    assert result.support_plane is None
+    assert result.keep[:len(part)].mean() >= 0.99
+
+
+def test_sparse_table_under_a_plate_is_found_behind_the_plate_top(rng: np.random.Generator) -> None:
+    # the plate's top holds more points than the table: RANSAC's first plane is the top, rejected
+    part = _plate_seen_from_above(rng)
+    table = np.column_stack([rng.uniform(-70, 70, (9000, 2)), rng.normal(0.0, 0.01, 9000)])
+    table = table[~((np.abs(table[:, 0]) < 50) & (np.abs(table[:, 1]) < 40))]
+    result = clean_scan(np.vstack([part, table]), rng=rng)
+    assert result.support_plane is not None
+    np.testing.assert_allclose(np.abs(result.support_plane.normal), [0, 0, 1], atol=1e-3)
+    assert abs(result.support_plane.offset_mm) < 0.02  # the walls meet the table: their feet sit in its band
+    assert result.keep[:len(part)].mean() >= 0.98 and not result.keep[len(part):].any()
+
+
 def test_main_cluster_largest_and_central(rng: np.random.Generator) -> None:
     # dense uniform blobs (spacing ~1 mm), 100 mm apart
     big = rng.uniform(-5.0, 5.0, (1000, 3))

@@ -103,20 +103,32 @@ def fit_support_plane(
     rng: np.random.Generator | int | None = None,
     iterations: int = 2000,
     max_ransac_points: int = 100_000,
+    max_planes: int = 3,
+    isolated: npt.ArrayLike | None = None,
 ) -> PlaneFit | None:
     """Find the plane the part stands on (RANSAC, as in source ``002_*``), or ``None`` if there is none.
 
-    The dominant plane counts as a support plane only when it holds at least ``min_share`` of the
-    points, at least 80 % of the other points lie on one side of it, and it is wider than their
-    footprint (a table extends beyond what stands on it). The large flat face of a part scanned
-    alone fails the last test and is kept.
+    A plane counts as a support plane only when it holds at least ``min_share`` of the points, at
+    least 80 % of the other points lie on one side of it, and it is wider than their footprint by
+    5 % on both of its axes (a table extends beyond what stands on it). The large flat face of a
+    part (a plate's top) fails the last test — the part's other faces reach at least as far as it
+    does — and is kept; the next plane is then tried, up to ``max_planes`` planes, so that a small
+    or sparsely scanned table under a plate is still found. The footprints are nearly full extents
+    (0.5-99.5 percentiles) of the points not marked ``isolated`` (outliers, which take part in the
+    RANSAC but would widen a footprint).
 
     RANSAC and the tests run on at most ``max_ransac_points`` random points; the plane is then
     refined, and its band measured, on all the points within ``threshold_mm`` of it.
+
+    Parameters
+    ----------
+    isolated : (N,) bool, optional
+        Points known to be isolated outliers (see :class:`VoxelGroups`); default none.
     """
     import open3d as o3d
 
     points, valid = _finite_rows(points_mm)
+    lonely = np.zeros(len(points), dtype=bool) if isolated is None else np.asarray(isolated, dtype=bool)
     index = np.flatnonzero(valid)
     if index.size < 100:
         return None
@@ -125,46 +137,69 @@ def fit_support_plane(
     all_valid = index
     if index.size > max_ransac_points:
         index = np.sort(gen.choice(index, max_ransac_points, replace=False))
-    cloud = _o3d_cloud(points[index])
-    model, inliers = cloud.segment_plane(distance_threshold=threshold_mm, ransac_n=3, num_iterations=iterations)
-    inliers = np.asarray(inliers, dtype=np.int64)
-    if inliers.size < min_share * index.size:
-        return None
-    normal = np.asarray(model[:3], dtype=np.float64)
-    scale = np.linalg.norm(normal)
-    normal, offset = normal / scale, float(model[3] / scale)
-    rest = np.ones(index.size, dtype=bool)
-    rest[inliers] = False
-    heights = points[index[rest]] @ normal + offset
-    if heights.size and np.median(heights) < 0:
-        normal, offset, heights = -normal, -offset, -heights
-    if heights.size and np.mean(heights > threshold_mm) < 0.8:
-        return None  # the other points are not on one side: a plane through the part, not under it
-    # a support plane is wider than what stands on it: its extent must exceed the rest's footprint
-    plane_pts = points[index[inliers]]
-    if heights.size:
-        rest_pts = points[index[rest]]
-        basis = np.linalg.svd(np.eye(3) - np.outer(normal, normal))[0][:, :2]
-        # robust extents, so that a few outliers spread over the table do not widen the footprint
-        span_plane = np.subtract(*np.percentile(plane_pts @ basis, [99, 1], axis=0))
-        span_rest = np.subtract(*np.percentile(rest_pts @ basis, [90, 10], axis=0))
-        if np.any(span_plane < 1.05 * span_rest):
+    footprint = ~lonely[index]
+    pool = np.arange(index.size)  # RANSAC candidates: planes rejected so far are taken out
+    for _ in range(max_planes):
+        if pool.size < min_share * index.size:
             return None
-    # Refit by least squares on all points within the RANSAC radius and narrow the band to the plane's
-    # own noise (4 robust sigmas): the RANSAC radius is a search radius, and using it as the band would
-    # take the bottom millimetres of the part along with the table.
-    near = np.abs(points[all_valid] @ normal + offset) <= threshold_mm
-    plane_pts = points[all_valid[near]]
-    centroid = plane_pts.mean(axis=0)
-    fitted = np.linalg.svd(plane_pts - centroid, full_matrices=False)[2][2]
-    normal = fitted if np.dot(fitted, normal) > 0 else -fitted
-    offset = -float(np.dot(normal, centroid))
-    residual = plane_pts @ normal + offset
-    band = float(min(threshold_mm, max(4.0 * 1.4826 * float(np.median(np.abs(residual - np.median(residual)))), 1e-6)))
+        model, found = _o3d_cloud(points[index[pool]]).segment_plane(
+            distance_threshold=threshold_mm, ransac_n=3, num_iterations=iterations)
+        found = pool[np.asarray(found, dtype=np.int64)]
+        if found.size < min_share * index.size:
+            return None
+        normal = np.asarray(model[:3], dtype=np.float64)
+        normal, offset = normal / np.linalg.norm(normal), float(model[3] / np.linalg.norm(normal))
+        if _supports(points[index], found, footprint, normal, offset, threshold_mm):
+            break
+        pool = np.setdiff1d(pool, found, assume_unique=True)
+    else:
+        return None
+    heights = points[index] @ normal + offset
+    rest = np.ones(index.size, dtype=bool)
+    rest[found] = False
+    if rest.any() and np.median(heights[rest]) < 0:
+        normal, offset = -normal, -offset
+    # Refit by least squares on the points within the band and narrow the band to the plane's own noise
+    # (4 robust sigmas), three times: the RANSAC radius is a search radius, and the bottom millimetres
+    # of the part's walls inside it would lift and tilt the fit.
+    band = threshold_mm
+    for _ in range(3):
+        plane_pts = points[all_valid[np.abs(points[all_valid] @ normal + offset) <= band]]
+        centroid = plane_pts.mean(axis=0)
+        fitted = np.linalg.svd(plane_pts - centroid, full_matrices=False)[2][2]
+        normal = fitted if np.dot(fitted, normal) > 0 else -fitted
+        offset = -float(np.dot(normal, centroid))
+        residual = plane_pts @ normal + offset
+        spread = 4.0 * 1.4826 * float(np.median(np.abs(residual - np.median(residual))))
+        band = float(min(threshold_mm, max(spread, 1e-6)))
     all_heights = np.where(valid, points @ normal + offset, np.nan)
     with np.errstate(invalid="ignore"):
         inlier_mask = valid & (all_heights <= band)  # the band, and what lies below the table
     return PlaneFit(frozen_array(normal, "normal", (3,)), offset, inlier_mask, float(band))
+
+
+def _supports(points: np.ndarray, plane: np.ndarray, footprint: np.ndarray, normal: np.ndarray, offset: float,
+              threshold_mm: float) -> bool:
+    """Can the plane through ``points[plane]`` carry the other points (one side, wider footprint)?"""
+    rest = np.ones(len(points), dtype=bool)
+    rest[plane] = False
+    if not rest.any():
+        return True
+    heights = points[rest] @ normal + offset
+    if np.median(heights) < 0:
+        heights = -heights
+    if np.mean(heights > threshold_mm) < 0.8:
+        return False  # the other points are not on one side: a plane through the part, not under it
+    on_plane = np.zeros(len(points), dtype=bool)
+    on_plane[plane] = True
+    plane_pts, rest_pts = points[on_plane & footprint], points[rest & footprint]
+    if len(plane_pts) < 3 or len(rest_pts) < 3:
+        return len(rest_pts) < 3
+    basis = np.linalg.svd(np.eye(3) - np.outer(normal, normal))[0][:, :2]
+    # nearly full extents: the other faces of a plate reach its top face's edges, and only there
+    span_plane = np.subtract(*np.percentile(plane_pts @ basis, [99.5, 0.5], axis=0))
+    span_rest = np.subtract(*np.percentile(rest_pts @ basis, [99.5, 0.5], axis=0))
+    return bool(np.all(span_plane >= 1.05 * span_rest))
 
 
 def main_cluster_mask(
@@ -239,10 +274,11 @@ def clean_scan(
 ) -> CleanupResult:
     """Decide which scan points belong to the part: crop, outliers, support plane, main cluster.
 
-    The support plane goes first (RANSAC on everything). The points left are grouped in voxels as
-    large as a point's neighbourhood of ~8 points. A voxel whose
-    3x3x3 block of voxels holds at most ``min_neighbours`` points is isolated: its points are
-    outliers (a surface, even a defect's, is dense; stray points are not). The part is then the
+    The support plane goes first (RANSAC on everything). Points are grouped in voxels as large as a
+    point's neighbourhood of ~8 points, and a voxel whose 3x3x3 block of voxels holds at most
+    ``min_neighbours`` points is isolated: its points are outliers (a surface, even a defect's, is
+    dense; stray points are not). They are found before the plane (whose footprint test must not
+    count them) and again on what the plane leaves. The part is then the
     largest connected cluster (:func:`main_cluster_mask`, linked through voxels of 1.5 scales):
     clutter standing apart from the part (a fixture, another object) is excluded.
 
@@ -275,19 +311,26 @@ def clean_scan(
     if not keep.any():
         raise InputError("no scan point lies inside the crop box", hint="check --crop (mm, scan frame)")
     scale = float(spacing_mm) if spacing_mm is not None else neighbourhood_scale_mm(points[keep])
+    groups = VoxelGroups.of(points, keep, scale)
+    # isolated points: at most ``min_neighbours`` points within about a voxel, where a surface has ~8 or more
+    isolated = keep & ~groups.expand(groups.neighbourhood_counts() > min_neighbours)
     plane = None
     if remove_plane:
-        plane = fit_support_plane(np.where(keep[:, None], points, np.nan), threshold_mm=scale, rng=rng)
+        plane = fit_support_plane(np.where(keep[:, None], points, np.nan), threshold_mm=scale, rng=rng,
+                                  isolated=isolated)
         if plane is not None:
             reasons["support_plane"] = int((keep & plane.inlier_mask).sum())
             keep &= ~plane.inlier_mask
     if not keep.any():
         raise InputError("the scan holds only its support plane", hint="check the file, or pass --keep-plane")
-    groups = VoxelGroups.of(points, keep, scale)
-    # isolated points: at most ``min_neighbours`` points within about a voxel, where a surface has ~8 or more
-    inliers = groups.expand(groups.neighbourhood_counts() > min_neighbours)
-    reasons["outlier"] = int((keep & ~inliers).sum())
-    keep &= inliers
+    if plane is not None:
+        # judged again without the table: outliers floating just above it had the table as neighbours
+        groups = VoxelGroups.of(points, keep, scale)
+        isolated = keep & ~groups.expand(groups.neighbourhood_counts() > min_neighbours)
+    reasons["outlier"] = int((keep & isolated).sum())
+    keep &= ~isolated
+    if not keep.any():
+        raise InputError("the scan holds only isolated points (no surface)", hint="check the file and its units")
     if keep.sum() > 10:
         cluster = main_cluster_mask(np.where(keep[:, None], points, np.nan), eps_mm=3.0 * scale)
         reasons["clutter"] = int((keep & ~cluster).sum())
