@@ -4,6 +4,7 @@
     python -m benchmarks.sl_bench --quick    # camera 960x600, projector 640x400
     python -m benchmarks.sl_bench --grid-only  # only the source's static-grid method
     python -m benchmarks.sl_bench --speed-only # only the timings
+    python -m benchmarks.sl_bench --accuracy-only  # calibration and accuracy, no timings
 
 Scenes (asbuilt.synth projector renderer, ~420 mm from the camera, 150 mm baseline, blur 1 px, Poisson +
 read noise, camera gamma 2.2, mild lens distortion on both): a dumbbell of two 25.4 mm spheres 100 mm
@@ -11,9 +12,10 @@ apart (VDI/VDE 2634-2 style), the plane (the table), a three-step block, a plate
 Accuracy uses the rig's true calibration (decoding + triangulation alone) and, for the dumbbell, the
 calibration estimated from five rendered board poses (end to end). Distances to the true surface come
 from Open3D's ``RaycastingScene.compute_distance`` on the scene's triangles. Speed runs in fresh
-processes (peak memory is each job's own), median of 3, at three camera sizes, reading the PNG capture
-folder; OpenCV's ``GrayCodePattern.decode`` runs on the same Gray-code frames (it needs two cameras:
-the capture is passed twice and its time halved).
+processes (peak memory is each job's own), median of 3, at three camera sizes, from reading the PNG
+capture folder to writing the run folder (what ``asbuilt sl reconstruct`` does); OpenCV's
+``GrayCodePattern.decode`` runs on the same Gray-code frames (it needs two cameras: the capture is
+passed twice and its time halved).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from benchmarks.common import print_table, run_job, write_results
 FULL = {"camera": (1920, 1200), "projector": (1280, 800)}
 QUICK = {"camera": (960, 600), "projector": (640, 400)}
 SPEED_SIZES = ((640, 400), (1280, 800), (1920, 1200))
+SPEED_TITLE = "Speed (median of 3 fresh processes; reading the PNG folder and writing the run folder included)"
 PHASE_STEPS = 8
 PERIOD_PX = 16.0
 
@@ -254,12 +257,17 @@ def _vmhwm_mb() -> float:
 
 
 def _job_reconstruct(folder: str, calib: str) -> None:
-    from asbuilt.pipelines.sl import reconstruct_folder
+    """``asbuilt sl reconstruct`` without the CLI: read, reconstruct and write the run folder."""
+    from asbuilt.pipelines.sl import reconstruct_folder, write_reconstruction
 
-    start = time.perf_counter()
-    result = reconstruct_folder(folder, calib)
-    seconds = time.perf_counter() - start
-    print(json.dumps({"seconds": seconds, "timings": result.report.timings_s, "points": len(result.cloud),
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        result = reconstruct_folder(folder, calib)
+        written = time.perf_counter()
+        write_reconstruction(Path(out), result)
+        end = time.perf_counter()
+    timings = {**result.report.timings_s, "writing": end - written}
+    print(json.dumps({"seconds": end - start, "timings": timings, "points": len(result.cloud),
                       "peak_mb": _vmhwm_mb()}))
 
 
@@ -376,7 +384,7 @@ def _write_folder(folder: Path, capture: Any) -> None:
         write_image(folder / entry.capture, image)
 
 
-def main(quick: bool = False, grid_only: bool = False, speed_only: bool = False) -> None:
+def main(quick: bool = False, grid_only: bool = False, speed_only: bool = False, accuracy_only: bool = False) -> None:
     from asbuilt.pipelines.sl import reconstruct
     from asbuilt.scan.structured_light import make_patterns
     from asbuilt.scan.structured_light.triangulate import ProCamCalibration
@@ -390,10 +398,10 @@ def main(quick: bool = False, grid_only: bool = False, speed_only: bool = False)
     if speed_only:
         speed, agreement = _speed(sizes, seq, quick)
         path = write_results("sl_speed" + ("_quick" if quick else ""), speed, summary={"phase_steps": PHASE_STEPS})
-        print_table("Speed (median of 3 fresh processes; reading the PNG folder included)", speed,
+        print_table(SPEED_TITLE, speed,
                     ["camera", "images", "reconstruct_s", "reading_s", "decoding_s", "triangulation_s",
-                     "filtering_s", "meshing_s", "peak_mb", "gray_decode_s", "opencv_gray_decode_s",
-                     "opencv_over_asbuilt"])
+                     "filtering_s", "meshing_s", "writing_s", "peak_mb", "gray_decode_s",
+                     "opencv_gray_decode_s", "opencv_over_asbuilt"])
         print(f"\nOpenCV agreement: {agreement}\nwrote {path}")
         return
     if grid_only:
@@ -422,12 +430,12 @@ def main(quick: bool = False, grid_only: bool = False, speed_only: bool = False)
         row = _grid_method(name, scene, camera, projector, truth_calib, sizes)
         if row is not None:
             accuracy.append(row)
-    speed, agreement = ([], None) if grid_only else _speed(sizes, seq, quick)
+    speed, agreement = ([], None) if grid_only or accuracy_only else _speed(sizes, seq, quick)
     summary = {"camera": list(sizes["camera"]), "projector": list(sizes["projector"]), "phase_steps": PHASE_STEPS,
                "period_px": PERIOD_PX, "calibration": calib_row, "opencv_agreement": agreement,
                "targets": {"rms_mm": 0.05, "sphere_diameter_mm": 0.05, "spacing_mm": 0.1, "grid_relative": 0.01,
                            "calibration_rms_px": 0.1, "baseline_pct": 0.1, "reconstruct_2mp_s": 5.0}}
-    name = ("sl_quick" if quick else "sl") + ("_grid" if grid_only else "")
+    name = ("sl_quick" if quick else "sl") + ("_grid" if grid_only else "_accuracy" if accuracy_only else "")
     path = write_results(name, accuracy + speed, summary=summary)
     print_table("Calibration from 5 rendered board views", [calib_row],
                 ["views", "camera_rms_px", "projector_rms_px", "stereo_rms_px", "baseline_error_pct",
@@ -435,9 +443,11 @@ def main(quick: bool = False, grid_only: bool = False, speed_only: bool = False)
     print_table("Accuracy against the true surface (mm)", accuracy,
                 ["method", "scene", "points", "rms_mm", "rms_trim1_mm", "median_mm", "p95_mm", "p99_mm",
                  "sphere_diameter_error_mm", "spacing_error_mm", "step_relative_error", "relative_size_error"])
-    print_table("Speed (median of 3 fresh processes; reading the PNG folder included)", speed,
-                ["camera", "images", "reconstruct_s", "reading_s", "decoding_s", "triangulation_s", "filtering_s",
-                 "meshing_s", "peak_mb", "gray_decode_s", "opencv_gray_decode_s", "opencv_over_asbuilt"])
+    if speed:
+        print_table(SPEED_TITLE, speed,
+                    ["camera", "images", "reconstruct_s", "reading_s", "decoding_s", "triangulation_s", "filtering_s",
+                     "meshing_s", "writing_s", "peak_mb", "gray_decode_s", "opencv_gray_decode_s",
+                     "opencv_over_asbuilt"])
     if agreement:
         print(f"\nGray-code decoding vs OpenCV getProjPixel on {agreement['samples']} random pixels: "
               f"valid {agreement['asbuilt_valid']} (asbuilt) / {agreement['opencv_valid']} (OpenCV), "
@@ -452,4 +462,5 @@ if __name__ == "__main__":
         else:
             _job_decode(sys.argv[3], sys.argv[4])
     else:
-        main(quick="--quick" in sys.argv, grid_only="--grid-only" in sys.argv, speed_only="--speed-only" in sys.argv)
+        main(quick="--quick" in sys.argv, grid_only="--grid-only" in sys.argv, speed_only="--speed-only" in sys.argv,
+             accuracy_only="--accuracy-only" in sys.argv)

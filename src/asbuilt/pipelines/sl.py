@@ -12,9 +12,11 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import time
 import warnings as warnings_module
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -245,14 +247,14 @@ def reconstruct(
             f"only {int(keep.sum())} points survived triangulation and filtering "
             f"({decoded.counts()['valid']} pixels decoded)",
             hint="check that the calibration belongs to this rig and the part is in the projector's light")
-    points = np.where(keep[..., None], tri.points_mm, np.nan)
-    colors = _colors(capture, decoded)
-    mesh, _index = grid_mesh(points, keep, focal_px=focal, max_edge_factor=max_edge_factor, colors=colors)
+    mesh, _index = grid_mesh(tri.points_mm, keep, focal_px=focal, max_edge_factor=max_edge_factor,
+                             colors=_colors(capture, decoded))
     rows, cols = np.nonzero(keep)
     fields = {"pixel_x": cols.astype(np.float64), "pixel_y": rows.astype(np.float64),
-              "modulation": np.asarray(decoded.modulation[rows, cols], dtype=np.float64),
-              "ray_gap_mm": tri.ray_gap_mm[rows, cols]}
-    cloud = PointCloud(tri.points_mm[rows, cols], colors=colors[rows, cols], fields=fields)
+              "modulation": np.asarray(decoded.modulation[keep], dtype=np.float64),
+              "ray_gap_mm": tri.ray_gap_mm[keep]}
+    # the mesh has one vertex per kept pixel in row-major order: the cloud's points
+    cloud = PointCloud(mesh.vertices_mm, colors=mesh.vertex_colors, fields=fields)
     water = None
     if watertight:
         water = poisson_mesh(cloud.points_mm, depth=poisson_depth)
@@ -404,26 +406,97 @@ def reconstruct_folder(
 
 
 def write_reconstruction(outdir: Path, result: SlReconstruction, *, stl: bool = True) -> list[str]:
-    """Write the run folder; returns the file names written (also listed in ``reconstruction.json``)."""
-    from asbuilt.io import atomic_write_text, write_image, write_mesh, write_point_cloud
+    """Write the run folder; returns the file names written (also listed in ``reconstruction.json``).
 
-    files = ["cloud.ply", "mesh.ply"]
-    write_point_cloud(outdir / "cloud.ply", result.cloud)
-    write_mesh(outdir / "mesh.ply", result.mesh)
-    if stl and len(result.mesh.faces):
-        write_mesh(outdir / "mesh.stl", result.mesh)
-        files.append("mesh.stl")
-    if result.watertight is not None:
-        write_mesh(outdir / "watertight.ply", result.watertight)
-        files.append("watertight.ply")
+    The files are written by a thread pool (numpy, OpenCV's PNG encoder and file writes release the
+    GIL); ``reconstruction.json`` comes last, once the others are complete.
+    """
+    from asbuilt.io import atomic_write_text, write_image, write_point_cloud
+
     scale = float(result.report.depth_image["scale_mm"])
-    depth = np.where(result.valid, np.rint(np.nan_to_num(result.depth_mm) / scale), 0)
-    write_image(outdir / "depth.png", np.clip(depth, 0, 65535).astype(np.uint16))
-    write_image(outdir / "validity.png", result.valid)
-    files += ["depth.png", "validity.png", "reconstruction.json"]
+
+    def depth_png(path: Path) -> None:
+        depth = np.where(result.valid, np.rint(np.nan_to_num(result.depth_mm) / scale), 0)
+        write_image(path, np.clip(depth, 0, 65535).astype(np.uint16))
+
+    writers: dict[str, Callable[[Path], None]] = {}
+    if stl and len(result.mesh.faces):
+        writers["mesh.stl"] = lambda path: _write_mesh_stl(path, result.mesh)  # the largest first
+    writers["cloud.ply"] = lambda path: write_point_cloud(path, result.cloud)
+    writers["mesh.ply"] = lambda path: _write_mesh_ply(path, result.mesh)
+    if result.watertight is not None:
+        watertight = result.watertight
+        writers["watertight.ply"] = lambda path: _write_mesh_ply(path, watertight)
+    writers["depth.png"] = depth_png
+    writers["validity.png"] = lambda path: write_image(path, result.valid)
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        for future in [pool.submit(write, outdir / name) for name, write in writers.items()]:
+            future.result()
+    order = ("cloud.ply", "mesh.ply", "mesh.stl", "watertight.ply", "depth.png", "validity.png")
+    files = [name for name in order if name in writers] + ["reconstruction.json"]
     report = result.report.model_copy(update={"files": files})
     atomic_write_text(outdir / "reconstruction.json", report.to_json() + "\n")
     return files
+
+
+# Mesh files of a scan, written here in bulk: a 2 MP scan has ~3.6 M triangles, and
+# ``asbuilt.io.write_mesh`` spends ~6 s on them in PLY (plyfile writes a list property one Python
+# call per face) and ~2.5 s in STL (trimesh). The files are byte for byte the ones it writes.
+
+_STL_FACE = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attributes", "<u2")])
+_STL_CHUNK = 1 << 19  # triangles converted at a time (26 MB of records)
+
+
+def _write_mesh_ply(path: Path, mesh: Mesh) -> None:
+    """Binary little-endian PLY, atomically: float64 ``x y z`` and uint8 ``red green blue`` per vertex,
+    an int32 ``vertex_indices`` list (uchar count 3) per face, coordinates in mm."""
+    from asbuilt.io import atomic_write
+
+    columns = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
+    if mesh.vertex_colors is not None:
+        columns += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    vertex = np.empty(len(mesh.vertices_mm), dtype=columns)
+    for i, name in enumerate("xyz"):
+        vertex[name] = mesh.vertices_mm[:, i]
+    if mesh.vertex_colors is not None:
+        for i, name in enumerate(("red", "green", "blue")):
+            vertex[name] = mesh.vertex_colors[:, i]
+    face = np.empty(len(mesh.faces), dtype=[("count", "u1"), ("vertex_indices", "<i4", (3,))])
+    face["count"] = 3
+    face["vertex_indices"] = mesh.faces
+    types = {"<f8": "double", "u1": "uchar"}
+    header = ["ply", "format binary_little_endian 1.0", "comment asbuilt: coordinates in mm",
+              f"element vertex {len(vertex)}", *(f"property {types[t]} {name}" for name, t in columns),
+              f"element face {len(face)}", "property list uchar int vertex_indices", "end_header"]
+    with atomic_write(path) as handle:
+        handle.write(("\n".join(header) + "\n").encode("ascii"))
+        vertex.tofile(handle)
+        face.tofile(handle)
+
+
+def _write_mesh_stl(path: Path, mesh: Mesh) -> None:
+    """Binary STL, atomically: float32 corners in mm, unit normals (zero for degenerate triangles)."""
+    from asbuilt.io import atomic_write
+
+    x, y, z = (np.ascontiguousarray(mesh.vertices_mm[:, k]) for k in range(3))
+    with atomic_write(path) as handle:
+        handle.write(bytes(80) + np.uint32(len(mesh.faces)).tobytes())
+        for start in range(0, len(mesh.faces), _STL_CHUNK):
+            faces = mesh.faces[start:start + _STL_CHUNK]
+            record = np.zeros(len(faces), dtype=_STL_FACE)
+            for k in range(3):
+                corner = faces[:, k]
+                for axis, plane in enumerate((x, y, z)):
+                    record["vertices"][:, k, axis] = plane[corner]
+            # normal = (b - a) x (c - a), in float64 from the mm coordinates
+            a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
+            ux, uy, uz = x[b] - x[a], y[b] - y[a], z[b] - z[a]
+            wx, wy, wz = x[c] - x[a], y[c] - y[a], z[c] - z[a]
+            normal = (uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx)
+            length = np.sqrt(normal[0] ** 2 + normal[1] ** 2 + normal[2] ** 2)
+            for axis, n in enumerate(normal):
+                record["normal"][:, axis] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+            record.tofile(handle)
 
 
 def load_captures(folders: Sequence[str | Path], patterns: str | Path | None = None) -> list[Capture]:

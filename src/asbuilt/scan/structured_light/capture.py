@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import re
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -146,8 +148,12 @@ def _numbered_like(names: Sequence[str]) -> re.Pattern[str] | None:
 
 
 def load_capture(folder: str | Path, sequence: PatternSequence | None = None, *,
-                 check_extra: bool = True, workers: int = 2) -> Capture:
+                 check_extra: bool = True, workers: int | None = None) -> Capture:
     """Read a capture folder: one frame per pattern, named as the manifest says.
+
+    PNG frames (what ``asbuilt sl capture`` writes) are decoded by OpenCV alone: libpng refuses
+    truncated and corrupt files, so the Pillow check of :func:`asbuilt.io.read_image` (a second full
+    decode, half the reading time) is not needed for them; other formats go through ``read_image``.
 
     Parameters
     ----------
@@ -158,16 +164,14 @@ def load_capture(folder: str | Path, sequence: PatternSequence | None = None, *,
     check_extra : bool
         Refuse numbered images of the same family that the manifest does not list (a capture with
         more frames than patterns usually means frames were shifted by one).
-    workers : int
-        Threads reading images.
+    workers : int, optional
+        Threads reading images (default: one per CPU; OpenCV's decoders release the GIL).
 
     Raises
     ------
     InputError
         Missing folder, manifest or image, extra images, unreadable or differently sized images.
     """
-    from asbuilt.io import read_image
-
     root = Path(folder)
     if not root.is_dir():
         raise InputError(f"capture folder {root} does not exist",
@@ -189,12 +193,10 @@ def load_capture(folder: str | Path, sequence: PatternSequence | None = None, *,
                 raise InputError(f"{root}: {len(extra)} image(s) not in the pattern manifest: {', '.join(extra[:5])}",
                                  hint=f"the manifest lists {len(names)} patterns; remove the extra frames or "
                                       "use the manifest the capture was made with")
-    from concurrent.futures import ThreadPoolExecutor
-
     white = seq.find("white")[:1]
 
     def read(i: int) -> tuple[np.ndarray, np.ndarray | None]:
-        raw = read_image(root / names[i], mode="unchanged")
+        raw = _read_frame(root / names[i])
         colour = None
         if i in white and raw.ndim == 3 and raw.shape[2] >= 3 and raw.dtype == np.uint8:
             colour = np.ascontiguousarray(raw[..., :3])
@@ -203,11 +205,29 @@ def load_capture(folder: str | Path, sequence: PatternSequence | None = None, *,
         except InputError as exc:
             raise InputError(f"{root / names[i]}: {exc.message}") from None
 
-    # the decoders release the GIL: two threads read about twice as fast on a 2-core machine
-    with ThreadPoolExecutor(max_workers=workers) as pool:
+    with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
         results = list(pool.map(read, range(len(names))))
     color = next((c for _, c in results if c is not None), None)
     return Capture(seq, tuple(g for g, _ in results), color, tuple(names))
+
+
+def _read_frame(path: Path) -> np.ndarray:
+    """One frame as stored: (H, W) or (H, W, 3|4) BGR(A), uint8 or uint16."""
+    if path.suffix.lower() != ".png":
+        from asbuilt.io import read_image
+
+        return read_image(path, mode="unchanged")
+    import cv2
+
+    try:
+        data = np.fromfile(path, dtype=np.uint8)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the frame ({exc.strerror or exc})") from None
+    frame = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if frame is None:
+        raise InputError(f"{path}: not a readable PNG image (truncated or corrupt)",
+                         hint="copy or capture the frame again")
+    return np.asarray(frame)
 
 
 class FrameSource(Protocol):

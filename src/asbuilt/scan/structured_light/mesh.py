@@ -15,6 +15,9 @@ point) are cut at a density quantile.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from asbuilt.errors import ReconstructionError
@@ -22,10 +25,12 @@ from asbuilt.geometry.mesh import Mesh
 
 __all__ = ["grid_mesh", "poisson_mesh"]
 
+_BAND_ROWS = 32  # rows of 2 x 2 blocks meshed at a time
+
 
 def grid_mesh(points_mm: np.ndarray, valid: np.ndarray | None = None, *, focal_px: float | None = None,
               max_edge_factor: float = 6.0, max_edge_mm: float | None = None,
-              colors: np.ndarray | None = None) -> tuple[Mesh, np.ndarray]:
+              colors: np.ndarray | None = None, workers: int | None = None) -> tuple[Mesh, np.ndarray]:
     """Triangulate an organised point grid.
 
     Parameters
@@ -35,16 +40,20 @@ def grid_mesh(points_mm: np.ndarray, valid: np.ndarray | None = None, *, focal_p
     valid : (H, W) bool, optional
         Pixels to use (default: finite points).
     focal_px : float, optional
-        Focal length; with it an edge may be at most ``max_edge_factor * z / focal_px`` long.
+        Focal length; with it an edge may be at most ``max_edge_factor * z / focal_px`` long, ``z``
+        being the largest depth of the 2 x 2 block.
     max_edge_mm : float, optional
         A fixed edge-length limit (used when ``focal_px`` is not given; both may be combined).
     colors : (H, W, 3) uint8, optional
         RGB per pixel, becomes the vertex colours.
+    workers : int, optional
+        Threads meshing bands of rows (default: one per CPU).
 
     Returns
     -------
     mesh : Mesh
-        One vertex per valid pixel, in row-major pixel order.
+        One vertex per valid pixel, in row-major pixel order; the triangles of each of the four
+        kinds below in row-major block order, one kind after the other.
     vertex_index : (H, W) int64
         The vertex of each pixel, -1 for none.
     """
@@ -56,57 +65,84 @@ def grid_mesh(points_mm: np.ndarray, valid: np.ndarray | None = None, *, focal_p
         ok &= np.asarray(valid, dtype=bool)
     h, w = ok.shape
     index = np.full((h, w), -1, dtype=np.int64)
-    flat = np.flatnonzero(ok.ravel())
+    flat = np.flatnonzero(ok)
     index.ravel()[flat] = np.arange(flat.size)
-    vertices = P.reshape(-1, 3)[flat]
     if h < 2 or w < 2 or flat.size < 3:
         raise ReconstructionError("grid_mesh: fewer than three neighbouring points, nothing to mesh")
-    # per 2 x 2 block: corners a (top-left), b (top-right), c (bottom-left), d (bottom-right); squared
-    # edge lengths come from slices of the grid (no gathers), NaN where a corner is missing
-    Q = np.where(ok[..., None], P, np.nan)
-    A, B, C, D = Q[:-1, :-1], Q[:-1, 1:], Q[1:, :-1], Q[1:, 1:]
+    limit_factor = None if focal_px is None else max_edge_factor / float(focal_px)
 
-    def sq(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        e = u - v
-        return np.einsum("ijk,ijk->ij", e, e)
+    def band(top: int) -> list[np.ndarray]:
+        rows = slice(top, min(top + _BAND_ROWS, h - 1) + 1)
+        faces = _band_faces(P[rows], ok[rows], limit_factor=limit_factor, max_edge_mm=max_edge_mm)
+        return [index[rows].ravel()[f] for f in faces]
 
-    ab, cd, ac, bd, ad, bc = sq(A, B), sq(C, D), sq(A, C), sq(B, D), sq(A, D), sq(B, C)
-    va, vb, vc, vd = ok[:-1, :-1], ok[:-1, 1:], ok[1:, :-1], ok[1:, 1:]
-    ad_shorter = ad <= bc
-    if focal_px is not None or max_edge_mm is not None:
-        limit = np.full(ab.shape, np.inf)
-        if focal_px is not None:
-            z = np.fmax(np.fmax(A[..., 2], B[..., 2]), np.fmax(C[..., 2], D[..., 2]))
-            limit = np.minimum(limit, (max_edge_factor * np.abs(z) / float(focal_px)) ** 2)
-        if max_edge_mm is not None:
-            limit = np.minimum(limit, float(max_edge_mm) ** 2)
-    else:
-        limit = None
-
-    def short(*edges: np.ndarray) -> np.ndarray:
-        if limit is None:
-            return np.ones(ab.shape, dtype=bool)
-        return np.maximum(np.maximum(edges[0], edges[1]), edges[2]) <= limit
-
-    ia, ib = index[:-1, :-1], index[:-1, 1:]
-    ic, id_ = index[1:, :-1], index[1:, 1:]
-    # counter-clockwise seen from the camera (loop a -> c -> d -> b); a block with four corners is split
-    # along its shorter diagonal, a block with three corners keeps the one triangle they make
-    kinds = (
-        (va & vc & vd & (~vb | ad_shorter) & short(ac, cd, ad), (ia, ic, id_)),
-        (va & vd & vb & (~vc | ad_shorter) & short(ad, bd, ab), (ia, id_, ib)),
-        (va & vc & vb & (~vd | ~ad_shorter) & short(ac, bc, ab), (ia, ic, ib)),
-        (vb & vc & vd & (~va | ~ad_shorter) & short(bc, cd, bd), (ib, ic, id_)),
-    )
-    tris = []
-    for mask, (i, j, k) in kinds:
-        sel = np.flatnonzero(mask.ravel())
-        tris.append(np.column_stack([i.ravel()[sel], j.ravel()[sel], k.ravel()[sel]]))
-    faces = np.concatenate(tris).astype(np.int64, copy=False)
+    # bands of rows small enough for the CPU cache (a quarter of the time of whole-image arrays)
+    with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        bands = list(pool.map(band, range(0, h - 1, _BAND_ROWS)))
+    faces = np.concatenate([b[kind] for kind in range(4) for b in bands])
     vertex_colors = None
     if colors is not None:
         vertex_colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)[flat]
-    return Mesh(vertices, faces.reshape(-1, 3), vertex_colors), index
+    return Mesh(P.reshape(-1, 3)[flat], faces, vertex_colors), index
+
+
+def _band_faces(P: np.ndarray, ok: np.ndarray, *, limit_factor: float | None,
+                max_edge_mm: float | None) -> list[np.ndarray]:
+    """Triangles of the 2 x 2 blocks of a band of rows ``P`` (h, w, 3) mm with points where ``ok`` (h, w):
+    per kind of triangle, an (n, 3) int64 array of flat pixel indices into the band."""
+    w = ok.shape[1]
+    # one contiguous (h, w) plane per coordinate, NaN where there is no point: the squared edge lengths
+    # of every block (corners a top-left, b top-right, c bottom-left, d bottom-right) are differences of
+    # shifted slices, NaN where a corner is missing; a-b and c-d are the same horizontal edges one row
+    # apart, a-c and b-d the same vertical edges one column apart
+    planes = [np.where(ok, P[..., k], np.nan) for k in range(3)]
+    horizontal = _squared_lengths(planes, (slice(None), slice(0, -1)), (slice(None), slice(1, None)))
+    vertical = _squared_lengths(planes, (slice(0, -1), slice(None)), (slice(1, None), slice(None)))
+    ad = _squared_lengths(planes, (slice(0, -1), slice(0, -1)), (slice(1, None), slice(1, None)))
+    bc = _squared_lengths(planes, (slice(0, -1), slice(1, None)), (slice(1, None), slice(0, -1)))
+    ab, cd, ac, bd = horizontal[:-1], horizontal[1:], vertical[:, :-1], vertical[:, 1:]
+    va, vb, vc, vd = ok[:-1, :-1], ok[:-1, 1:], ok[1:, :-1], ok[1:, 1:]
+    ad_shorter = ad <= bc
+    limit: np.ndarray | None = None
+    if limit_factor is not None or max_edge_mm is not None:
+        limit = np.full(ad.shape, np.inf)
+        if limit_factor is not None:
+            z = planes[2]
+            zmax = np.fmax(np.fmax(z[:-1, :-1], z[:-1, 1:]), np.fmax(z[1:, :-1], z[1:, 1:]))
+            limit = np.minimum(limit, (limit_factor * np.abs(zmax)) ** 2)
+        if max_edge_mm is not None:
+            limit = np.minimum(limit, float(max_edge_mm) ** 2)
+
+    def short(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray) -> np.ndarray | bool:
+        if limit is None:
+            return True
+        return np.maximum(np.maximum(e1, e2), e3) <= limit
+
+    # counter-clockwise seen from the camera (loop a -> c -> d -> b); a block with four corners is split
+    # along its shorter diagonal, a block with three corners keeps the one triangle they make. Corners
+    # as offsets of the block's top-left pixel in the flattened band: a 0, b 1, c w, d w + 1
+    kinds = (
+        (va & vc & vd & (~vb | ad_shorter) & short(ac, cd, ad), (0, w, w + 1)),
+        (va & vd & vb & (~vc | ad_shorter) & short(ad, bd, ab), (0, w + 1, 1)),
+        (va & vc & vb & (~vd | ~ad_shorter) & short(ac, bc, ab), (0, w, 1)),
+        (vb & vc & vd & (~va | ~ad_shorter) & short(bc, cd, bd), (1, w, w + 1)),
+    )
+    out = []
+    for mask, corners in kinds:
+        rows, cols = np.nonzero(mask)
+        top_left = rows * w + cols
+        out.append(np.column_stack([top_left + offset for offset in corners]))
+    return out
+
+
+def _squared_lengths(planes: list[np.ndarray], a: tuple[slice, slice], b: tuple[slice, slice]) -> np.ndarray:
+    """Squared distances (mm^2) between the points of the slices ``a`` and ``b`` of the coordinate planes."""
+    out = np.zeros(planes[0][a].shape)
+    for plane in planes:
+        d = plane[a] - plane[b]
+        d *= d
+        out += d
+    return out
 
 
 def poisson_mesh(points_mm: np.ndarray, *, normals: np.ndarray | None = None,

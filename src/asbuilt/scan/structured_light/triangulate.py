@@ -17,6 +17,8 @@ triangulated.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,6 +41,8 @@ __all__ = [
 ]
 
 CALIBRATION_SCHEMA = "asbuilt.sl.calibration/1"
+_POINTS_PER_THREAD = 100_000  # below this a thread of its own for undistortion does not pay
+_CHUNK = 1 << 15  # pixels triangulated at a time: ~20 float64 temporaries of 256 kB stay in the L2 cache
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,12 +146,14 @@ def pixel_rays(intrinsics: CameraIntrinsics, pixels: np.ndarray) -> np.ndarray:
     return np.column_stack([xy, np.ones(len(xy))])
 
 
-def normalize_fast(intrinsics: CameraIntrinsics, pixels: np.ndarray) -> np.ndarray:
-    """Pixels ``(N, 2)`` -> undistorted normalized coordinates, like :meth:`CameraIntrinsics.normalize_pixels`.
+def normalize_fast(intrinsics: CameraIntrinsics, pixels: np.ndarray, *, workers: int | None = None) -> np.ndarray:
+    """Pixels ``(N, 2)`` -> undistorted normalized coordinates ``(N, 2)`` float64, like
+    :meth:`CameraIntrinsics.normalize_pixels`.
 
     That method runs OpenCV's iterative ``undistortPoints`` for up to 200 iterations to 1e-14, about
     0.6 us per point (1.4 s per 2 MP frame); stopping at 1e-12 takes a fifth of the time and leaves
-    ~1e-12 px, far below any decoding noise.
+    ~1e-12 px, far below any decoding noise. Large inputs are split over ``workers`` threads
+    (default: one per CPU; OpenCV releases the GIL).
     """
     import cv2
 
@@ -155,12 +161,20 @@ def normalize_fast(intrinsics: CameraIntrinsics, pixels: np.ndarray) -> np.ndarr
     if not intrinsics.has_distortion:
         return intrinsics.normalize_pixels(px)
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-    out = cv2.undistortPoints(px.reshape(-1, 1, 2), intrinsics.K, intrinsics.dist, None, None, None, criteria)
-    return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+    def undistort(part: np.ndarray) -> np.ndarray:
+        out = cv2.undistortPoints(part.reshape(-1, 1, 2), intrinsics.K, intrinsics.dist, None, None, None, criteria)
+        return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+    n = max(1, min(workers or os.cpu_count() or 1, len(px) // _POINTS_PER_THREAD))
+    if n == 1:
+        return undistort(px)
+    with ThreadPoolExecutor(max_workers=n) as pool:
+        return np.concatenate(list(pool.map(undistort, np.array_split(px, n))))
 
 
 def triangulate(decoded: Decoded, calibration: ProCamCalibration, *, min_angle_deg: float = 1.0,
-                max_gap_mm: float | None = None) -> Triangulation:
+                max_gap_mm: float | None = None, workers: int | None = None) -> Triangulation:
     """Triangulate every valid decoded pixel.
 
     Parameters
@@ -174,36 +188,61 @@ def triangulate(decoded: Decoded, calibration: ProCamCalibration, *, min_angle_d
         Ray–ray only: drop points whose rays pass farther apart (default: half a projector pixel's
         footprint at the point's depth; the median gap is ~0.05 px, mixed pixels at edges reach
         several pixels).
+    workers : int, optional
+        Threads (default: one per CPU). The pixels are solved in chunks small enough for the CPU
+        cache, about three times faster than whole-image arrays even on one thread.
     """
     h, w = decoded.shape
     calibration.check_sizes((w, h), decoded.projector_size, where="decoded capture")
-    rows, cols = np.nonzero(decoded.valid)
+    rows, cols = np.nonzero(decoded.valid)  # row-major, the order boolean-mask assignment fills
     xp = decoded.projector_x[rows, cols]
     yp = decoded.projector_y[rows, cols]
+    pixels = np.column_stack([cols, rows]).astype(np.float64)
     has_x, has_y = "x" in decoded.axes, "y" in decoded.axes
-    pixels = np.empty((len(rows), 2))
-    pixels[:, 0], pixels[:, 1] = cols, rows
-    nxy = normalize_fast(calibration.camera, pixels)
-    del pixels
-    rx, ry = nxy[:, 0], nxy[:, 1]  # camera rays (rx, ry, 1)
+    method = "ray-ray" if has_x and has_y else f"ray-plane-{'x' if has_x else 'y'}"
+    bounds = list(range(0, len(rows), _CHUNK)) + [len(rows)]
+
+    def solve(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        part = slice(bounds[k], bounds[k + 1])
+        return _triangulate_chunk(pixels[part], xp[part], yp[part], calibration, method=method,
+                                  min_angle_deg=min_angle_deg, max_gap_mm=max_gap_mm)
+
+    with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        chunks = list(pool.map(solve, range(len(bounds) - 1)))
+    ok = np.concatenate([c[3] for c in chunks])
+    valid = np.zeros((h, w), dtype=bool)
+    valid[rows[ok], cols[ok]] = True
+    points = np.full((h, w, 3), np.nan)
+    points[valid] = np.concatenate([c[0][c[3]] for c in chunks])
+    gap_map = np.full((h, w), np.nan)
+    gap_map[valid] = np.concatenate([c[1][c[3]] for c in chunks])
+    angle_map = np.full((h, w), np.nan)
+    angle_map[valid] = np.concatenate([c[2][c[3]] for c in chunks])
+    for a_ in (points, valid, gap_map, angle_map):
+        a_.setflags(write=False)
+    return Triangulation(points, valid, gap_map, angle_map, method)
+
+
+def _triangulate_chunk(pixels: np.ndarray, xp: np.ndarray, yp: np.ndarray, calibration: ProCamCalibration, *,
+                       method: str, min_angle_deg: float, max_gap_mm: float | None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Triangulate n camera pixels ``(n, 2)`` with their projector coordinates ``xp``, ``yp`` ``(n,)``
+    (NaN for an axis not decoded): ``(points_mm (n, 3), gap_mm (n,), angle_rad (n,), ok (n,) bool)``."""
+    # camera rays (rx, ry, 1), contiguous (n,) float64 each
+    rx, ry = np.ascontiguousarray(normalize_fast(calibration.camera, pixels, workers=1).T)
     T = calibration.projector_from_camera
     R, t = T.rotation, T.translation_mm
     proj = calibration.projector
     c = -R.T @ t  # projector centre in the camera frame
-    gap = np.full(len(rows), np.nan)
-    if has_x and has_y:
-        method = "ray-ray"
-        pq = np.empty((len(xp), 2))
-        pq[:, 0], pq[:, 1] = xp, yp
-        q = normalize_fast(proj, pq)
-        del pq
+    gap = np.full(len(rx), np.nan)
+    a = rx * rx + ry * ry + 1.0  # |r|^2
+    if method == "ray-ray":
+        qx, qy = np.ascontiguousarray(normalize_fast(proj, np.column_stack([xp, yp]), workers=1).T)
         # projector ray directions in the camera frame: d = R^T q (component-wise: fewer temporaries)
-        dx = R[0, 0] * q[:, 0] + R[1, 0] * q[:, 1] + R[2, 0]
-        dy = R[0, 1] * q[:, 0] + R[1, 1] * q[:, 1] + R[2, 1]
-        dz = R[0, 2] * q[:, 0] + R[1, 2] * q[:, 1] + R[2, 2]
-        del q
+        dx = R[0, 0] * qx + R[1, 0] * qy + R[2, 0]
+        dy = R[0, 1] * qx + R[1, 1] * qy + R[2, 1]
+        dz = R[0, 2] * qx + R[1, 2] * qy + R[2, 2]
         # closest point on the camera ray s * r to the projector ray c + u * d
-        a = rx * rx + ry * ry + 1.0
         b = rx * dx + ry * dy + dz
         cc = dx * dx + dy * dy + dz * dz
         rc = rx * c[0] + ry * c[1] + c[2]
@@ -214,13 +253,12 @@ def triangulate(decoded: Decoded, calibration: ProCamCalibration, *, min_angle_d
             u = (b * rc - a * dc) / den
         gap = np.sqrt((s * rx - c[0] - u * dx) ** 2 + (s * ry - c[1] - u * dy) ** 2 + (s - c[2] - u * dz) ** 2)
     else:
-        axis = "x" if has_x else "y"
-        method = f"ray-plane-{axis}"
+        has_x = method == "ray-plane-x"
         coord = xp if has_x else yp
         centre = proj.K[1, 2] if has_x else proj.K[0, 2]
-        other = np.full(len(rows), centre)
+        other = np.full(len(rx), centre)
         Rr = np.column_stack([R[i, 0] * rx + R[i, 1] * ry + R[i, 2] for i in range(3)])  # R @ (rx, ry, 1)
-        s = np.zeros(len(rows))
+        s = np.zeros(len(rx))
         for _ in range(3 if proj.has_distortion else 1):
             pix = np.column_stack([coord, other]) if has_x else np.column_stack([other, coord])
             q = pixel_rays(proj, pix)
@@ -233,56 +271,54 @@ def triangulate(decoded: Decoded, calibration: ProCamCalibration, *, min_angle_d
                 moved = proj.project(Rr * s[:, None] + t)
                 other = moved[:, 1] if has_x else moved[:, 0]
                 other = np.where(np.isfinite(other), other, centre)
+        # the projector ray, from its centre to the point
         dx, dy, dz = s * rx - c[0], s * ry - c[1], s - c[2]
-    pz = s
+        b = rx * dx + ry * dy + dz
+        cc = dx * dx + dy * dy + dz * dz
     with np.errstate(invalid="ignore", divide="ignore"):
-        cosang = (rx * dx + ry * dy + dz) / np.sqrt((rx * rx + ry * ry + 1.0) * (dx * dx + dy * dy + dz * dz))
-    angle = np.arccos(np.clip(cosang, -1.0, 1.0))
-    ok = np.isfinite(pz) & (pz > 0) & (angle >= np.radians(min_angle_deg))
+        angle = np.arccos(np.clip(b / np.sqrt(a * cc), -1.0, 1.0))
+    ok = np.isfinite(s) & (s > 0) & (angle >= np.radians(min_angle_deg))
     if method == "ray-ray":
-        limit = (0.5 * pz / proj.K[0, 0]) if max_gap_mm is None else np.full(len(pz), float(max_gap_mm))
+        limit = (0.5 * s / proj.K[0, 0]) if max_gap_mm is None else np.full(len(s), float(max_gap_mm))
         ok &= gap <= np.maximum(limit, 1e-9)
-    rr, cc_ = rows[ok], cols[ok]
-    points = np.full((h, w, 3), np.nan)
-    so = s[ok]
-    points[rr, cc_, 0] = so * rx[ok]
-    points[rr, cc_, 1] = so * ry[ok]
-    points[rr, cc_, 2] = so
-    valid = np.zeros((h, w), dtype=bool)
-    valid[rr, cc_] = True
-    gap_map = np.full((h, w), np.nan)
-    gap_map[rr, cc_] = gap[ok]
-    angle_map = np.full((h, w), np.nan)
-    angle_map[rr, cc_] = angle[ok]
-    for a_ in (points, valid, gap_map, angle_map):
-        a_.setflags(write=False)
-    return Triangulation(points, valid, gap_map, angle_map, method)
+    return np.column_stack([s * rx, s * ry, s]), gap, angle, ok
 
 
 def grid_outlier_mask(points_mm: np.ndarray, valid: np.ndarray, *, focal_px: float, max_edge_factor: float = 6.0,
                       min_neighbors: int = 4) -> np.ndarray:
     """(H, W) bool: valid grid points with at least ``min_neighbors`` of their 8 neighbours close by.
 
-    "Close" is within ``max_edge_factor`` pixel footprints (``z / focal_px``) in 3D, the grid mesh's
-    edge limit: isolated points and the mixed pixels along depth edges (a blend of the part and the
-    background, triangulated between the two) have few close neighbours. Written here because it
-    uses the pixel grid, which Open3D's unordered outlier filters do not know.
+    "Close" is within ``max_edge_factor`` pixel footprints (``z / focal_px``, ``z`` the point's own
+    depth) in 3D, the grid mesh's edge limit: isolated points and the mixed pixels along depth edges (a
+    blend of the part and the background, triangulated between the two) have few close neighbours.
+    Written here because it uses the pixel grid, which Open3D's unordered outlier filters do not know.
+
+    Parameters
+    ----------
+    points_mm : (H, W, 3) float64
+        Camera frame, NaN where no point.
+    valid : (H, W) bool
+    focal_px : float
+        Camera focal length, px.
     """
     P = np.asarray(points_mm, dtype=np.float64)
     ok = np.asarray(valid, dtype=bool) & np.isfinite(P).all(axis=2)
     h, w = ok.shape
-    limit = max_edge_factor * np.abs(P[..., 2]) / float(focal_px)
-    count = np.zeros((h, w), dtype=np.int16)
-    padded = np.full((h + 2, w + 2, 3), np.nan)
-    padded[1:-1, 1:-1][ok] = P[ok]
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            if dy == 0 and dx == 0:
-                continue
-            q = padded[1 + dy:h + 1 + dy, 1 + dx:w + 1 + dx]
-            with np.errstate(invalid="ignore"):
-                near = np.linalg.norm(q - P, axis=2) <= limit
-            count += near
+    # contiguous coordinate planes, NaN where no point (a NaN distance is never close)
+    planes = [np.where(ok, P[..., k], np.nan) for k in range(3)]
+    limit_sq = np.square(max_edge_factor * planes[2] / float(focal_px))
+    count = np.zeros((h, w), dtype=np.int8)
+    # each neighbour pair once: right, down, down-right, down-left; the distance counts for both ends
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = (slice(0, h - dy), slice(max(0, -dx), w - max(0, dx)))
+        b = (slice(dy, h), slice(max(0, dx), w + min(0, dx)))
+        d_sq = np.zeros(count[a].shape)
+        for plane in planes:
+            d = plane[a] - plane[b]
+            d *= d
+            d_sq += d
+        count[a] += d_sq <= limit_sq[a]
+        count[b] += d_sq <= limit_sq[b]
     return ok & (count >= min_neighbors)
 
 
@@ -313,22 +349,43 @@ def triangulate_pairs(camera_px: np.ndarray, projector_px: np.ndarray,
 
 
 def incidence_cosines(points_mm: np.ndarray, calibration: ProCamCalibration) -> tuple[np.ndarray, np.ndarray]:
-    """Cosines of the angles between the surface normal and the camera / projector rays, (H, W) each.
+    """Cosines of the angles between the surface normal and the camera / projector rays, (H, W) float32 each.
 
     Normals come from the pixel grid (cross product of central differences), NaN where a neighbour is
-    missing. At grazing incidence the projected pattern is smeared across the surface and the phase is
-    biased (~0.1 mm at cos < 0.3 on the benchmark rig), so such points can be dropped.
+    missing and on the image border. At grazing incidence the projected pattern is smeared across the
+    surface and the phase is biased (~0.1 mm at cos < 0.3 on the benchmark rig), so such points can be
+    dropped. The differences are taken in float64 and rounded to float32 (1e-7 relative: plenty for
+    a threshold, half the memory traffic).
+
+    Parameters
+    ----------
+    points_mm : (H, W, 3) float64
+        Camera frame, NaN where no point.
     """
     P = np.asarray(points_mm, dtype=np.float64)
-    du = np.full_like(P, np.nan)
-    dv = np.full_like(P, np.nan)
-    du[:, 1:-1] = P[:, 2:] - P[:, :-2]
-    dv[1:-1] = P[2:] - P[:-2]
-    n = np.cross(du, dv)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n /= np.linalg.norm(n, axis=2, keepdims=True)
-        view = -P / np.linalg.norm(P, axis=2, keepdims=True)
-        c = -calibration.projector_from_camera.rotation.T @ calibration.projector_from_camera.translation_mm
-        to_projector = c - P
-        to_projector /= np.linalg.norm(to_projector, axis=2, keepdims=True)
-    return np.abs(np.einsum("ijk,ijk->ij", n, view)), np.abs(np.einsum("ijk,ijk->ij", n, to_projector))
+    h, w = P.shape[:2]
+    inner = (slice(1, -1), slice(1, -1))
+    centre = -calibration.projector_from_camera.rotation.T @ calibration.projector_from_camera.translation_mm
+
+    def diff(a: np.ndarray | float, b: np.ndarray) -> np.ndarray:
+        """a - b in float32, computed in float64."""
+        return np.subtract(a, b, out=np.empty(b.shape, np.float32), casting="same_kind")
+
+    planes = [P[..., k] for k in range(3)]
+    # central differences along the row (u) and the column (v), and the normal u x v, interior pixels only
+    ux, uy, uz = (diff(c[1:-1, 2:], c[1:-1, :-2]) for c in planes)
+    vx, vy, vz = (diff(c[2:, 1:-1], c[:-2, 1:-1]) for c in planes)
+    normal = (uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx)
+    del ux, uy, uz, vx, vy, vz
+    n_len = np.sqrt(normal[0] ** 2 + normal[1] ** 2 + normal[2] ** 2)
+    cosines = []
+    # rays from the point to the camera centre (the origin) and to the projector centre
+    for origin in (np.zeros(3), centre):
+        ray = [diff(float(o), c[inner]) for o, c in zip(origin, planes, strict=True)]
+        dot = normal[0] * ray[0] + normal[1] * ray[1] + normal[2] * ray[2]
+        ray_len = np.sqrt(ray[0] ** 2 + ray[1] ** 2 + ray[2] ** 2)
+        out = np.full((h, w), np.nan, np.float32)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[inner] = np.abs(dot) / (n_len * ray_len)
+        cosines.append(out)
+    return cosines[0], cosines[1]
