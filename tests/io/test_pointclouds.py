@@ -350,3 +350,24 @@ def test_lone_reserved_name_becomes_a_field(write_bytes: Writer) -> None:
     back = read_point_cloud(write_bytes("red.ply", ply))
     assert back.colors is None
     np.testing.assert_array_equal(back.fields["red_2"], [0.5, 0.25])
+
+
+@pytest.mark.parametrize("with_colors", [True, False])
+def test_glb_points_read_back_by_trimesh(tmp_path: Path, with_colors: bool) -> None:
+    import trimesh
+
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-50.0, 50.0, (1001, 3))
+    points[7] = np.nan  # NaN rows are not written
+    colors = rng.integers(0, 256, (1001, 3)).astype(np.uint8) if with_colors else None
+    path = tmp_path / "cloud.glb"
+    write_point_cloud(path, PointCloud(points, colors=colors))
+    assert path.stat().st_size % 4 == 0
+    scene = trimesh.load(path)
+    (geometry,) = scene.geometry.values()
+    assert isinstance(geometry, trimesh.PointCloud)
+    keep = np.isfinite(points).all(axis=1)
+    np.testing.assert_allclose(geometry.vertices, points[keep].astype(np.float32), rtol=0, atol=0)
+    if colors is not None:
+        np.testing.assert_array_equal(geometry.colors[:, :3], colors[keep])
+        assert (geometry.colors[:, 3] == 255).all()

@@ -24,6 +24,7 @@ E57    ``pye57`` (all scans merged, poses applied)      pye57 writes float32: ~8
 
 from __future__ import annotations
 
+import json
 import logging
 import struct
 import warnings
@@ -305,8 +306,8 @@ def write_point_cloud(path: PathLike, cloud: PointCloud, *, binary: bool = True,
     ----------
     path : str or os.PathLike
         Target ``.ply``, ``.pcd``, ``.xyz``, ``.csv``, ``.txt``, ``.e57`` or ``.glb`` file (GLB: for
-        viewers; a glTF point primitive with float32 positions and vertex colours, written by trimesh;
-        NaN rows, normals and fields are not written).
+        viewers; a glTF point primitive with float32 positions and RGBA8 vertex colours; NaN rows,
+        normals and fields are not written).
     cloud : PointCloud
         The points (NaN rows are written as NaN, or as invalid points in E57).
     binary : bool
@@ -379,13 +380,46 @@ def write_point_cloud(path: PathLike, cloud: PointCloud, *, binary: bool = True,
 
 
 def _write_glb(path: Path, points: np.ndarray, cloud: PointCloud) -> None:
-    import trimesh
+    """A binary glTF 2.0 file with one point primitive: float32 positions and RGBA8 vertex colours.
 
+    Written by hand: the layout is fixed (a 12-byte header, a JSON chunk and a binary chunk, glTF 2.0
+    section 4.4) and trimesh's exporter, used first, spent ~1.2 s on a million points (its import,
+    and ``tolist`` conversions) where writing the two arrays takes ~0.05 s.
+    """
     valid = cloud.valid_mask
-    colors = None
+    xyz = np.ascontiguousarray(points[valid], dtype="<f4")
+    n = xyz.shape[0]
+    attributes = {"POSITION": 0}
+    views = [{"buffer": 0, "byteOffset": 0, "byteLength": xyz.nbytes, "target": 34962}]
+    accessors: list[dict[str, object]] = [{
+        "bufferView": 0, "componentType": 5126, "count": n, "type": "VEC3",
+        "min": xyz.min(axis=0).astype(float).tolist(), "max": xyz.max(axis=0).astype(float).tolist(),
+    }]  # fmt: skip
+    blobs = [xyz.tobytes()]
     if cloud.colors is not None:
-        colors = np.column_stack([cloud.colors[valid], np.full(int(valid.sum()), 255, np.uint8)])
-    data = trimesh.PointCloud(points[valid], colors=colors).export(file_type="glb")
+        rgba = np.empty((n, 4), dtype=np.uint8)
+        rgba[:, :3] = cloud.colors[valid]
+        rgba[:, 3] = 255
+        attributes["COLOR_0"] = 1
+        views.append({"buffer": 0, "byteOffset": xyz.nbytes, "byteLength": rgba.nbytes, "target": 34962})
+        accessors.append({"bufferView": 1, "componentType": 5121, "normalized": True, "count": n, "type": "VEC4"})
+        blobs.append(rgba.tobytes())
+    binary = b"".join(blobs)  # float32 triples and RGBA quads: every element 4-byte aligned
+    document = {
+        "asset": {"version": "2.0", "generator": "asbuilt"},
+        "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [{"attributes": attributes, "mode": 0}]}],  # mode 0: POINTS
+        "buffers": [{"byteLength": len(binary)}], "bufferViews": views, "accessors": accessors,
+    }  # fmt: skip
+    text = json.dumps(document, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 4)
+    binary += b"\0" * (-len(binary) % 4)
+    total = 12 + 8 + len(text) + 8 + len(binary)
+    data = b"".join([
+        struct.pack("<4sII", b"glTF", 2, total),
+        struct.pack("<I4s", len(text), b"JSON"), text,
+        struct.pack("<I4s", len(binary), b"BIN\0"), binary,
+    ])  # fmt: skip
     atomic_write_bytes(path, data)
 
 
