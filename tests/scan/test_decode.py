@@ -93,6 +93,30 @@ def test_capture_folder_errors(tmp_path: Path, rig) -> None:  # type: ignore[no-
     write_image(tmp_path / "capture_003.png", capture.images[3][:100])
     with pytest.raises(InputError, match=r"capture_003\.png: size 320x100"):
         load_capture(tmp_path)
+    # frames are decoded by OpenCV alone: libpng's refusals must name the file
+    write_image(tmp_path / "capture_003.png", capture.images[3])
+    data = (tmp_path / "capture_003.png").read_bytes()
+    middle = len(data) // 2
+    flipped = data[:middle] + bytes(b ^ 0x5A for b in data[middle:middle + 16]) + data[middle + 16:]
+    for broken in (data[:middle], flipped, b""):
+        (tmp_path / "capture_003.png").write_bytes(broken)
+        with pytest.raises(InputError, match=r"capture_003\.png: not a readable PNG image") as info:
+            load_capture(tmp_path)
+        assert "again" in (info.value.hint or "")
+
+
+def test_decoding_does_not_depend_on_the_row_bands(rig, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[no-untyped-def]
+    import asbuilt.scan.structured_light.decode as decode_module
+
+    seq = make_patterns("graycode+phase", 256, 160, phase_steps=4, phase_periods_px=(16.0, 13.0))
+    capture, _ = _capture(rig, seq)
+    whole = decode_capture(capture, workers=1)
+    monkeypatch.setattr(decode_module, "_BAND_ROWS", 7)  # 240 rows: 35 bands, the last one short
+    banded = decode_capture(capture, workers=3)
+    for name in ("projector_x", "projector_y", "valid", "shadow", "saturated", "gray_error", "low_modulation",
+                 "unwrap_error", "contrast", "modulation", "white"):
+        np.testing.assert_array_equal(getattr(banded, name), getattr(whole, name), err_msg=name)
+    assert banded.method == whole.method and banded.method["x"]["levels_px"][0] > 16.0  # the beat is a level
 
 
 @pytest.mark.data

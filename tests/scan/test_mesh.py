@@ -66,3 +66,19 @@ def test_poisson_closes_a_sampled_sphere(rng: np.random.Generator) -> None:
     tm = mesh.to_trimesh()
     r = np.linalg.norm(mesh.vertices_mm - [0.0, 0.0, 200.0], axis=1)
     assert tm.is_watertight and abs(np.median(r) - 20.0) < 0.3  # octree depth 6 over ~44 mm: 0.7 mm cells
+
+
+def test_bands_of_rows_mesh_every_block_once(rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch) -> None:
+    import asbuilt.scan.structured_light.mesh as mesh_module
+
+    p = _plane(75, 40)
+    p[rng.random((75, 40)) < 0.2] = np.nan
+    valid = np.isfinite(p).all(axis=2)
+    whole, index = grid_mesh(p, workers=1)
+    monkeypatch.setattr(mesh_module, "_BAND_ROWS", 8)  # 74 block rows: 10 bands, the last one short
+    banded, index2 = grid_mesh(p, workers=3)
+    np.testing.assert_array_equal(banded.faces, whole.faces)
+    np.testing.assert_array_equal(index2, index)
+    corners = valid[:-1, :-1].astype(int) + valid[:-1, 1:] + valid[1:, :-1] + valid[1:, 1:]
+    assert len(whole.faces) == 2 * np.sum(corners == 4) + np.sum(corners == 3)
+    assert len(np.unique(np.sort(whole.faces, axis=1), axis=0)) == len(whole.faces)

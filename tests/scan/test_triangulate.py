@@ -10,7 +10,12 @@ from asbuilt.frames import Rigid3
 from asbuilt.scan.structured_light.capture import Capture
 from asbuilt.scan.structured_light.decode import Decoded, decode_capture
 from asbuilt.scan.structured_light.patterns import make_patterns
-from asbuilt.scan.structured_light.triangulate import ProCamCalibration, grid_outlier_mask, triangulate
+from asbuilt.scan.structured_light.triangulate import (
+    ProCamCalibration,
+    grid_outlier_mask,
+    normalize_fast,
+    triangulate,
+)
 from asbuilt.synth import SensorNoise
 
 
@@ -104,3 +109,37 @@ def test_size_mismatch_and_bad_calibration_files(rig) -> None:  # type: ignore[n
     assert abs(again.baseline_mm - calib.baseline_mm) < 1e-9
     with pytest.raises(InputError, match="missing 'projector'"):
         ProCamCalibration.from_dict({"camera": calib.camera.to_dict()})
+
+
+@pytest.mark.parametrize("axes", [("x", "y"), ("x",)])
+def test_chunks_and_threads_do_not_change_the_points(rigs, monkeypatch: pytest.MonkeyPatch,  # type: ignore[no-untyped-def]
+                                                     axes: tuple[str, ...]) -> None:
+    import asbuilt.scan.structured_light.triangulate as triangulate_module
+
+    rig = rigs.sphere_rig(distortion=True)
+    decoded = _exact_decoded(rig, axes)
+    calib = _calibration(rig)
+    whole = triangulate(decoded, calib, workers=1)
+    monkeypatch.setattr(triangulate_module, "_CHUNK", 1000)  # ~20 chunks, the last one short
+    chunked = triangulate(decoded, calib, workers=3)
+    for name in ("points_mm", "valid", "ray_gap_mm", "angle_rad"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name), err_msg=name)
+    pixels = np.random.default_rng(0).uniform(0, 160, size=(250_000, 2))
+    np.testing.assert_array_equal(normalize_fast(calib.camera, pixels, workers=3),
+                                  normalize_fast(calib.camera, pixels, workers=1))
+
+
+def test_grid_filter_counts_neighbours_on_both_sides() -> None:
+    yy, xx = np.mgrid[0:5, 0:6].astype(np.float64)
+    points = np.dstack([xx, yy, np.full(xx.shape, 100.0)])  # 1 mm apart at z = 100: footprint 1 mm at f = 100
+    valid = np.ones(xx.shape, dtype=bool)
+    valid[2, 3] = False
+    points[0, 0, 2] = 130.0  # far from its neighbours
+    keep = grid_outlier_mask(points, valid, focal_px=100.0, max_edge_factor=1.5, min_neighbors=8)
+    # only interior pixels can have 8 close neighbours; those next to the hole or the far point have fewer
+    expected = np.zeros(xx.shape, dtype=bool)
+    expected[1:-1, 1:-1] = True
+    expected[1:4, 2:5] = False
+    expected[1, 1] = False
+    np.testing.assert_array_equal(keep, expected)
+    assert grid_outlier_mask(points, valid, focal_px=100.0, max_edge_factor=1.5, min_neighbors=3)[0, 1]

@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,10 +40,13 @@ import numpy as np
 
 from asbuilt.errors import ImageQualityError, InputError, ReconstructionError
 from asbuilt.scan.structured_light.capture import Capture
+from asbuilt.scan.structured_light.patterns import PatternSequence
 
 __all__ = ["DecodeOptions", "Decoded", "decode_capture", "decode_gray", "phase_from_frames"]
 
 log = logging.getLogger(__name__)
+
+_BAND_ROWS = 32  # camera rows decoded at a time: float temporaries of ~250 kB at 2 MP
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,10 +207,77 @@ def phase_from_frames(frames: list[np.ndarray], shifts: np.ndarray) -> tuple[np.
     return phase, np.hypot(c, s)
 
 
-def _decode_axis_phase(capture: Capture, axis: str, contrast: np.ndarray, threshold: np.ndarray | None,
-                       options: DecodeOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-    """(position, gray_error, relative modulation, unwrap_error, method) for an axis with phase frames."""
+@dataclass(frozen=True, slots=True)
+class _AxisPlan:
+    """How one axis is decoded, from the pattern sequence and the options alone.
+
+    Attributes
+    ----------
+    axis : str
+    levels_px : tuple of float
+        Unwrapping levels, coarsest first: the beat of the two coarsest phase periods when it is
+        longer than both, then each period; empty for Gray code alone.
+    gray_bits : int or None
+        Most significant Gray bits decoded; None for an absolute phase (no Gray code needed).
+    method : dict
+        What ``Decoded.method`` reports for the axis.
+    """
+
+    axis: str
+    levels_px: tuple[float, ...]
+    gray_bits: int | None
+    method: dict[str, Any]
+
+
+def _plan_axis(seq: PatternSequence, axis: str, options: DecodeOptions) -> _AxisPlan:
+    """The decoding of ``axis``; :class:`InputError` when its phase cannot be unwrapped."""
+    periods = sorted({seq.entries[i].period_px for i in seq.find("phase", axis)}, reverse=True)
+    gray = seq.find("gray", axis)
+    first = seq.entries[gray[0]] if gray else None
+    if not periods:
+        if first is None:
+            raise InputError(f"the pattern sequence has no Gray code for axis {axis}")
+        return _AxisPlan(axis, (), first.bits, {"decoding": "gray", "gray_block_px": first.block_px})
+    levels: list[float] = []
+    if len(periods) >= 2:
+        pa, pb = periods[0], periods[1]
+        beat = pa * pb / (pa - pb)
+        if beat > pa * 1.01:
+            levels.append(beat)
+    levels += periods
+    n_axis = seq.width if axis == "x" else seq.height
+    coarsest = levels[0]
+    method: dict[str, Any] = {"decoding": "phase", "periods_px": periods, "levels_px": levels}
+    if coarsest >= n_axis:  # one period covers the whole axis: absolute phase
+        return _AxisPlan(axis, tuple(levels), None, {**method, "gray_block_px": None})
+    if first is None:
+        raise InputError(f"axis {axis}: the phase period {coarsest:g} px is shorter than the projector "
+                         f"({n_axis} px) and there is no Gray code to unwrap it",
+                         hint="add Gray code frames or a period covering the projector")
+    target_block = max(1.0, options.gray_block_fraction * coarsest)
+    drop = max(0, math.floor(math.log2(target_block / first.block_px))) if target_block > first.block_px else 0
+    drop = min(drop, first.bits - 1)
+    block_px = first.block_px * (1 << drop)
+    if block_px * 2 > coarsest:
+        log.warning("axis %s: Gray block %d px is more than half the coarsest period %.1f px; unwrapping "
+                    "may fail at block edges", axis, block_px, coarsest)
+    return _AxisPlan(axis, tuple(levels), first.bits - drop, {**method, "gray_block_px": block_px})
+
+
+def _decode_axis(capture: Capture, plan: _AxisPlan, contrast: np.ndarray, threshold: np.ndarray,
+                 options: DecodeOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """Decode one axis of (a band of rows of) a capture.
+
+    Returns ``position`` (h, w) float64 projector px, ``gray_error`` (h, w) bool, the relative phase
+    modulation (h, w) float32 (None without phase) and ``unwrap_error`` (h, w) bool.
+    """
     seq = capture.sequence
+    axis = plan.axis
+    unwrap_error = np.zeros(contrast.shape, dtype=bool)
+    if not plan.levels_px:
+        block, gray_error, block_px = decode_gray(capture, axis, contrast=contrast, threshold=threshold,
+                                                  min_bit_margin=options.min_bit_margin)
+        return block.astype(np.float64) * block_px + (block_px - 1) / 2.0, gray_error, None, unwrap_error
     groups: dict[float, list[int]] = {}
     for i in seq.find("phase", axis):
         groups.setdefault(seq.entries[i].period_px, []).append(i)
@@ -219,54 +291,34 @@ def _decode_axis_phase(capture: Capture, axis: str, contrast: np.ndarray, thresh
                                      np.array([seq.entries[i].shift_rad for i in idx]))
         phases[p] = phi
         rel_mod = np.minimum(rel_mod, amp / np.float32(capture.full_scale) / half)  # 1 = full-swing sinusoid
-    levels: list[tuple[float, np.ndarray]] = []
-    if len(periods) >= 2:
-        pa, pb = periods[0], periods[1]
-        beat = pa * pb / (pa - pb)
-        if beat > pa * 1.01:
-            beat_phase = np.mod(phases[pb] - phases[pa], np.float32(2.0 * np.pi))
-            levels.append((beat, beat_phase))
-    levels += [(p, phases[p]) for p in periods]
-    n_axis = seq.width if axis == "x" else seq.height
-    coarsest = levels[0][0]
-    has_gray = bool(seq.find("gray", axis))
-    unwrap_error = np.zeros(contrast.shape, dtype=bool)
-    method: dict[str, Any] = {"decoding": "phase", "periods_px": periods, "levels_px": [lv[0] for lv in levels]}
-    if coarsest >= n_axis:  # one period covers the whole axis: absolute phase
+    levels = [(period, phases[period]) for period in periods]
+    if len(plan.levels_px) > len(periods):  # the beat of the two coarsest periods comes first
+        levels.insert(0, (plan.levels_px[0], np.mod(phases[periods[1]] - phases[periods[0]], np.float32(2.0 * np.pi))))
+    coarsest = plan.levels_px[0]
+    if plan.gray_bits is None:  # absolute phase
         position = levels[0][1].astype(np.float64) * (coarsest / (2.0 * np.pi))
         gray_error = np.zeros(contrast.shape, dtype=bool)
-        method["gray_block_px"] = None
-    elif has_gray:
-        first = seq.entries[seq.find("gray", axis)[0]]
-        target_block = max(1.0, options.gray_block_fraction * coarsest)
-        drop = max(0, math.floor(math.log2(target_block / first.block_px))) if target_block > first.block_px else 0
-        block, gray_error, block_px = decode_gray(capture, axis, contrast=contrast, threshold=threshold,
-                                                  min_bit_margin=options.min_bit_margin,
-                                                  use_bits=first.bits - drop)
-        if block_px * 2 > coarsest:
-            log.warning("axis %s: Gray block %d px is more than half the coarsest period %.1f px; unwrapping "
-                        "may fail at block edges", axis, block_px, coarsest)
-        centre = block.astype(np.float64) * block_px + (block_px - 1) / 2.0
-        position = centre
-        method["gray_block_px"] = block_px
     else:
-        raise InputError(f"axis {axis}: the phase period {coarsest:g} px is shorter than the projector "
-                         f"({n_axis} px) and there is no Gray code to unwrap it",
-                         hint="add Gray code frames or a period covering the projector")
+        block, gray_error, block_px = decode_gray(capture, axis, contrast=contrast, threshold=threshold,
+                                                  min_bit_margin=options.min_bit_margin, use_bits=plan.gray_bits)
+        position = block.astype(np.float64) * block_px + (block_px - 1) / 2.0
     for k, (period, phi) in enumerate(levels):
-        if k == 0 and coarsest >= n_axis:
+        if k == 0 and plan.gray_bits is None:
             continue
         local = phi.astype(np.float64) * (period / (2.0 * np.pi))
         order = np.rint((position - local) / period)
         new = order * period + local
-        if k > 0 or not has_gray:
+        if k > 0:
             unwrap_error |= np.abs(new - position) > period * options.unwrap_tolerance
         position = new
-    return position, gray_error, rel_mod, unwrap_error, method
+    return position, gray_error, rel_mod, unwrap_error
 
 
-def decode_capture(capture: Capture, options: DecodeOptions | None = None) -> Decoded:
+def decode_capture(capture: Capture, options: DecodeOptions | None = None, *, workers: int | None = None) -> Decoded:
     """Decode every camera pixel of a Gray-code or Gray-code + phase capture.
+
+    The exposure checks look at the whole white and black frames; the pixels are then decoded in
+    bands of rows by ``workers`` threads (default: one per CPU).
 
     Raises
     ------
@@ -308,43 +360,44 @@ def decode_capture(capture: Capture, options: DecodeOptions | None = None) -> De
     shadow = ~lit
     threshold = 0.5 * (white + black)
     h, w = white.shape
-    out: dict[str, np.ndarray] = {}
-    gray_error = np.zeros((h, w), dtype=bool)
-    low_mod = np.zeros((h, w), dtype=bool)
-    unwrap = np.zeros((h, w), dtype=bool)
-    modulation = np.full((h, w), np.nan, np.float32)
-    method: dict[str, Any] = {}
     axes = seq.axes
     if not axes:
         raise InputError("the pattern sequence encodes no axis (no Gray code or phase frames)",
                          hint="use --kind graycode or graycode+phase for reconstruction")
+    plans = [_plan_axis(seq, axis, opt) for axis in axes]
     safe_contrast = np.maximum(contrast, np.float32(1e-6))
-    for axis in axes:
-        if seq.find("phase", axis):
-            pos, ge, rel, ue, info = _decode_axis_phase(capture, axis, safe_contrast, threshold, opt)
-            low_mod |= rel < opt.min_modulation
-            unwrap |= ue
-            modulation = np.fmin(modulation, rel)
-        else:
-            block, ge, block_px = decode_gray(capture, axis, contrast=safe_contrast, threshold=threshold,
-                                              min_bit_margin=opt.min_bit_margin)
-            pos = block.astype(np.float64) * block_px + (block_px - 1) / 2.0
-            info = {"decoding": "gray", "gray_block_px": block_px}
-        gray_error |= ge
-        n_axis = seq.width if axis == "x" else seq.height
-        outside = (pos < -0.5) | (pos > n_axis - 0.5)
-        gray_error |= outside
-        out[axis] = pos
-        method[axis] = info
+    position = {axis: np.empty((h, w)) for axis in axes}
+    gray_error = np.zeros((h, w), dtype=bool)
+    low_mod = np.zeros((h, w), dtype=bool)
+    unwrap = np.zeros((h, w), dtype=bool)
+    modulation = np.full((h, w), np.nan, np.float32)
+
+    def band(top: int) -> None:
+        """Decode rows ``top`` to ``top + _BAND_ROWS`` into the full-size arrays."""
+        rows = slice(top, min(top + _BAND_ROWS, h))
+        part = Capture(seq, tuple(image[rows] for image in capture.images), names=capture.names)
+        for plan in plans:
+            pos, ge, rel, ue = _decode_axis(part, plan, safe_contrast[rows], threshold[rows], opt)
+            n_axis = seq.width if plan.axis == "x" else seq.height
+            gray_error[rows] |= ge | (pos < -0.5) | (pos > n_axis - 0.5)
+            unwrap[rows] |= ue
+            if rel is not None:
+                low_mod[rows] |= rel < opt.min_modulation
+                modulation[rows] = np.fmin(modulation[rows], rel)
+            position[plan.axis][rows] = pos
+
+    # bands of rows whose temporaries fit in the CPU cache, decoded in parallel (numpy releases the GIL)
+    with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        list(pool.map(band, range(0, h, _BAND_ROWS)))
     valid = lit & ~saturated & ~gray_error & ~low_mod & ~unwrap
-    px = np.where(valid, out["x"], np.nan) if "x" in out else np.full((h, w), np.nan)
-    py = np.where(valid, out["y"], np.nan) if "y" in out else np.full((h, w), np.nan)
+    px = np.where(valid, position["x"], np.nan) if "x" in position else np.full((h, w), np.nan)
+    py = np.where(valid, position["y"], np.nan) if "y" in position else np.full((h, w), np.nan)
     if not valid.any():
         raise ReconstructionError("no camera pixel could be decoded",
                                   hint="check that the projector lights the part, the exposure, and the frame order")
-    arrays = [px, py, valid, shadow, saturated, gray_error, low_mod, unwrap, contrast, modulation, white / full]
+    white_rel = white / full
+    arrays = [px, py, valid, shadow, saturated, gray_error, low_mod, unwrap, contrast, modulation, white_rel]
     for a in arrays:
         a.setflags(write=False)
-    return Decoded(px, py, valid, shadow, saturated, gray_error, low_mod, unwrap,
-                   contrast.astype(np.float32), modulation, (white / full).astype(np.float32), axes, method,
-                   seq.size)
+    return Decoded(px, py, valid, shadow, saturated, gray_error, low_mod, unwrap, contrast, modulation, white_rel,
+                   axes, {plan.axis: plan.method for plan in plans}, seq.size)

@@ -71,12 +71,15 @@ def grid_mesh(points_mm: np.ndarray, valid: np.ndarray | None = None, *, focal_p
         raise ReconstructionError("grid_mesh: fewer than three neighbouring points, nothing to mesh")
     limit_factor = None if focal_px is None else max_edge_factor / float(focal_px)
 
+    vertex_of = index.astype(np.int32)  # faces are assembled in int32 (half the memory), Mesh keeps int64
+
     def band(top: int) -> list[np.ndarray]:
         rows = slice(top, min(top + _BAND_ROWS, h - 1) + 1)
         faces = _band_faces(P[rows], ok[rows], limit_factor=limit_factor, max_edge_mm=max_edge_mm)
-        return [index[rows].ravel()[f] for f in faces]
+        return [vertex_of[rows].ravel()[f] for f in faces]
 
-    # bands of rows small enough for the CPU cache (a quarter of the time of whole-image arrays)
+    # bands of rows whose temporaries fit in the CPU cache (on one thread ~35 % less CPU time than
+    # whole-image arrays at 2 MP), meshed in parallel: numpy releases the GIL
     with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
         bands = list(pool.map(band, range(0, h - 1, _BAND_ROWS)))
     faces = np.concatenate([b[kind] for kind in range(4) for b in bands])

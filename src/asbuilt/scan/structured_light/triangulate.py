@@ -189,8 +189,9 @@ def triangulate(decoded: Decoded, calibration: ProCamCalibration, *, min_angle_d
         footprint at the point's depth; the median gap is ~0.05 px, mixed pixels at edges reach
         several pixels).
     workers : int, optional
-        Threads (default: one per CPU). The pixels are solved in chunks small enough for the CPU
-        cache, about three times faster than whole-image arrays even on one thread.
+        Threads (default: one per CPU). The pixels are solved in chunks whose temporaries fit in
+        the CPU cache: on one thread ~40 % less CPU time than whole-image arrays (fresh process,
+        2 MP); OpenCV's undistortion, two thirds of the rest, and numpy release the GIL.
     """
     h, w = decoded.shape
     calibration.check_sizes((w, h), decoded.projector_size, where="decoded capture")
