@@ -232,7 +232,7 @@ def fit_primitives(points_mm: np.ndarray, *, tolerance_mm: float, corner_deg: fl
     keep = [sp for sp in spans if sp[1] - sp[0] >= _MIN_SPAN_POINTS]
     spans = keep if len(keep) >= 2 else spans
     prims = [_make(closed, a, b, kind) for a, b, kind in spans]
-    prims = _join(prims, closed)
+    prims = _join(prims, closed, tolerance_mm)
     # report indices into the caller's order
     return [FittedPrimitive(fp.shape, fp.rms_mm, fp.max_mm, fp.points, (fp.first + start) % n, (fp.last + start) % n)
             for fp in prims]
@@ -324,8 +324,14 @@ def _circumcentre(a: np.ndarray, m: np.ndarray, b: np.ndarray) -> np.ndarray | N
     return np.linalg.solve(A, rhs)
 
 
-def _join(prims: list[FittedPrimitive], closed: np.ndarray) -> list[FittedPrimitive]:
-    """Make consecutive primitives share their junction point."""
+def _join(prims: list[FittedPrimitive], closed: np.ndarray, tol: float) -> list[FittedPrimitive]:
+    """Make consecutive primitives share their junction point.
+
+    Two lines meet at their intersection (a sharp corner) unless they turn by less than 30 degrees and it
+    lies further from the outline's point there than ``4 tol`` (mm) plus a quarter of the shorter line
+    (nearly parallel, short, noisy lines would send the corner far out and inflate the outline); then,
+    as for every other pair, at the mean of that point's projections.
+    """
     k = len(prims)
     if k == 0:
         return prims
@@ -341,6 +347,9 @@ def _join(prims: list[FittedPrimitive], closed: np.ndarray) -> list[FittedPrimit
             if abs(np.linalg.det(A)) > math.sin(math.radians(5.0)):
                 s1, _ = np.linalg.solve(A, q.start_mm - p.start_mm)
                 point = p.start_mm + s1 * d1
+                shallow = abs(float(d1 @ d2)) > math.cos(math.radians(30.0))
+                if shallow and np.linalg.norm(point - x) > 4.0 * tol + 0.25 * min(p.length_mm, q.length_mm):
+                    point = None
         if point is None:
             point = 0.5 * (_project(p, x) + _project(q, x))
         junctions.append(point)
@@ -362,7 +371,12 @@ def _join(prims: list[FittedPrimitive], closed: np.ndarray) -> list[FittedPrimit
                 a0 = math.atan2(a[1] - centre[1], a[0] - centre[0])
                 a1 = math.atan2(b[1] - centre[1], b[0] - centre[0])
                 sweep = _sweep(a0, a1, math.atan2(m[1] - centre[1], m[0] - centre[0]))
-                shape = Arc2D(centre, r, a0, sweep) if abs(sweep) > 0 else s
+                if abs(s.sweep_rad) < 0.5 * math.pi and abs(sweep - s.sweep_rad) > 0.5 * abs(s.sweep_rad) + 0.2:
+                    # the junctions moved a shallow arc's ends so far that it would turn into another curve
+                    # (a near-circle through close ends): the chord between them is the honest remainder
+                    shape = Line2D(a, b) if np.linalg.norm(b - a) > 0 else s
+                else:
+                    shape = Arc2D(centre, r, a0, sweep) if abs(sweep) > 0 else s
         else:
             shape = s
         out.append(FittedPrimitive(shape, fp.rms_mm, fp.max_mm, fp.points, fp.first, fp.last))
