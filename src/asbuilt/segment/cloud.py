@@ -95,6 +95,10 @@ class PlaneFit:
         return np.asarray(points_mm, dtype=np.float64) @ self.normal + self.offset_mm
 
 
+#: smallest connected piece of the other points (a share of them) that counts in the support-plane tests
+PIECE_SHARE = 0.01
+
+
 def fit_support_plane(
     points_mm: npt.ArrayLike,
     *,
@@ -102,9 +106,8 @@ def fit_support_plane(
     min_share: float = 0.15,
     rng: np.random.Generator | int | None = None,
     iterations: int = 2000,
-    max_ransac_points: int = 100_000,
-    max_planes: int = 3,
-    isolated: npt.ArrayLike | None = None,
+    max_ransac_points: int = 50_000,
+    max_planes: int = 2,
 ) -> PlaneFit | None:
     """Find the plane the part stands on (RANSAC, as in source ``002_*``), or ``None`` if there is none.
 
@@ -113,22 +116,21 @@ def fit_support_plane(
     5 % on both of its axes (a table extends beyond what stands on it). The large flat face of a
     part (a plate's top) fails the last test — the part's other faces reach at least as far as it
     does — and is kept; the next plane is then tried, up to ``max_planes`` planes, so that a small
-    or sparsely scanned table under a plate is still found. The footprints are nearly full extents
-    (0.5-99.5 percentiles) of the points not marked ``isolated`` (outliers, which take part in the
-    RANSAC but would widen a footprint).
+    or sparsely scanned table under a plate is still found.
 
-    RANSAC and the tests run on at most ``max_ransac_points`` random points; the plane is then
-    refined, and its band measured, on all the points within ``threshold_mm`` of it.
+    The other points count in these tests only as far as they form connected pieces (linked within
+    about 3 ``threshold_mm``, see :func:`main_cluster_mask`) of at least 1 % of them: the part's
+    faces and features do, stray points spread over the scanned volume do not, even where the
+    plane's points made them look dense. The footprints are nearly full extents (0.5-99.5
+    percentiles).
 
-    Parameters
-    ----------
-    isolated : (N,) bool, optional
-        Points known to be isolated outliers (see :class:`VoxelGroups`); default none.
+    RANSAC runs on at most ``max_ransac_points`` random points; the tests, the least-squares refit
+    and the band use all the points. ``threshold_mm`` should be at least the points' spacing
+    (:func:`clean_scan` passes their 8-neighbour distance).
     """
     import open3d as o3d
 
     points, valid = _finite_rows(points_mm)
-    lonely = np.zeros(len(points), dtype=bool) if isolated is None else np.asarray(isolated, dtype=bool)
     index = np.flatnonzero(valid)
     if index.size < 100:
         return None
@@ -137,7 +139,6 @@ def fit_support_plane(
     all_valid = index
     if index.size > max_ransac_points:
         index = np.sort(gen.choice(index, max_ransac_points, replace=False))
-    footprint = ~lonely[index]
     pool = np.arange(index.size)  # RANSAC candidates: planes rejected so far are taken out
     for _ in range(max_planes):
         if pool.size < min_share * index.size:
@@ -149,15 +150,24 @@ def fit_support_plane(
             return None
         normal = np.asarray(model[:3], dtype=np.float64)
         normal, offset = normal / np.linalg.norm(normal), float(model[3] / np.linalg.norm(normal))
-        if _supports(points[index], found, footprint, normal, offset, threshold_mm):
+        on_plane = np.abs(points[all_valid] @ normal + offset) <= threshold_mm
+        rest = np.zeros(len(points), dtype=bool)
+        rest[all_valid[~on_plane]] = True
+        plane_pts = points[all_valid[on_plane]]
+        # stray points can only widen the others' footprint: when the plane passes with them, it passes
+        if not rest.any() or _supports(plane_pts, points[rest], normal, offset, threshold_mm, gen):
+            break
+        groups = VoxelGroups.of(points, rest, 1.5 * threshold_mm)
+        labels = groups.connected_components()
+        share = np.bincount(labels, weights=groups.counts) / groups.counts.sum()
+        rest = groups.expand(share[labels] >= PIECE_SHARE)
+        # no piece among the other points: points sparser than threshold_mm, nothing can be told
+        if rest.any() and _supports(plane_pts, points[rest], normal, offset, threshold_mm, gen):
             break
         pool = np.setdiff1d(pool, found, assume_unique=True)
     else:
         return None
-    heights = points[index] @ normal + offset
-    rest = np.ones(index.size, dtype=bool)
-    rest[found] = False
-    if rest.any() and np.median(heights[rest]) < 0:
+    if rest.any() and np.median(points[rest] @ normal + offset) < 0:
         normal, offset = -normal, -offset
     # Refit by least squares on the points within the band and narrow the band to the plane's own noise
     # (4 robust sigmas), three times: the RANSAC radius is a search radius, and the bottom millimetres
@@ -178,23 +188,23 @@ def fit_support_plane(
     return PlaneFit(frozen_array(normal, "normal", (3,)), offset, inlier_mask, float(band))
 
 
-def _supports(points: np.ndarray, plane: np.ndarray, footprint: np.ndarray, normal: np.ndarray, offset: float,
-              threshold_mm: float) -> bool:
-    """Can the plane through ``points[plane]`` carry the other points (one side, wider footprint)?"""
-    rest = np.ones(len(points), dtype=bool)
-    rest[plane] = False
-    if not rest.any():
+def _supports(plane_pts: np.ndarray, rest_pts: np.ndarray, normal: np.ndarray, offset: float,
+              threshold_mm: float, gen: np.random.Generator, sample: int = 100_000) -> bool:
+    """Can the plane through ``plane_pts`` carry ``rest_pts`` (all on one side, a wider footprint)?
+
+    Both tests are statistics of the points, measured on at most ``sample`` random ones of each set.
+    """
+    if len(rest_pts) < 3:
         return True
-    heights = points[rest] @ normal + offset
+    if len(plane_pts) > sample:
+        plane_pts = plane_pts[gen.choice(len(plane_pts), sample, replace=False)]
+    if len(rest_pts) > sample:
+        rest_pts = rest_pts[gen.choice(len(rest_pts), sample, replace=False)]
+    heights = rest_pts @ normal + offset
     if np.median(heights) < 0:
         heights = -heights
     if np.mean(heights > threshold_mm) < 0.8:
         return False  # the other points are not on one side: a plane through the part, not under it
-    on_plane = np.zeros(len(points), dtype=bool)
-    on_plane[plane] = True
-    plane_pts, rest_pts = points[on_plane & footprint], points[rest & footprint]
-    if len(plane_pts) < 3 or len(rest_pts) < 3:
-        return len(rest_pts) < 3
     basis = np.linalg.svd(np.eye(3) - np.outer(normal, normal))[0][:, :2]
     # nearly full extents: the other faces of a plate reach its top face's edges, and only there
     span_plane = np.subtract(*np.percentile(plane_pts @ basis, [99.5, 0.5], axis=0))
@@ -274,11 +284,10 @@ def clean_scan(
 ) -> CleanupResult:
     """Decide which scan points belong to the part: crop, outliers, support plane, main cluster.
 
-    The support plane goes first (RANSAC on everything). Points are grouped in voxels as large as a
-    point's neighbourhood of ~8 points, and a voxel whose 3x3x3 block of voxels holds at most
-    ``min_neighbours`` points is isolated: its points are outliers (a surface, even a defect's, is
-    dense; stray points are not). They are found before the plane (whose footprint test must not
-    count them) and again on what the plane leaves. The part is then the
+    The support plane goes first (RANSAC on everything). The points left are grouped in voxels as
+    large as a point's neighbourhood of ~8 points, and a voxel whose 3x3x3 block of voxels holds at
+    most ``min_neighbours`` points is isolated: its points are outliers (a surface, even a defect's,
+    is dense; stray points are not). The part is then the
     largest connected cluster (:func:`main_cluster_mask`, linked through voxels of 1.5 scales):
     clutter standing apart from the part (a fixture, another object) is excluded.
 
@@ -311,26 +320,19 @@ def clean_scan(
     if not keep.any():
         raise InputError("no scan point lies inside the crop box", hint="check --crop (mm, scan frame)")
     scale = float(spacing_mm) if spacing_mm is not None else neighbourhood_scale_mm(points[keep])
-    groups = VoxelGroups.of(points, keep, scale)
-    # isolated points: at most ``min_neighbours`` points within about a voxel, where a surface has ~8 or more
-    isolated = keep & ~groups.expand(groups.neighbourhood_counts() > min_neighbours)
     plane = None
     if remove_plane:
-        plane = fit_support_plane(np.where(keep[:, None], points, np.nan), threshold_mm=scale, rng=rng,
-                                  isolated=isolated)
+        plane = fit_support_plane(np.where(keep[:, None], points, np.nan), threshold_mm=scale, rng=rng)
         if plane is not None:
             reasons["support_plane"] = int((keep & plane.inlier_mask).sum())
             keep &= ~plane.inlier_mask
     if not keep.any():
         raise InputError("the scan holds only its support plane", hint="check the file, or pass --keep-plane")
-    if plane is not None:
-        # judged again without the table: outliers floating just above it had the table as neighbours
-        groups = VoxelGroups.of(points, keep, scale)
-        isolated = keep & ~groups.expand(groups.neighbourhood_counts() > min_neighbours)
-    reasons["outlier"] = int((keep & isolated).sum())
-    keep &= ~isolated
-    if not keep.any():
-        raise InputError("the scan holds only isolated points (no surface)", hint="check the file and its units")
+    groups = VoxelGroups.of(points, keep, scale)
+    # isolated points: at most ``min_neighbours`` points within about a voxel, where a surface has ~8 or more
+    inliers = groups.expand(groups.neighbourhood_counts() > min_neighbours)
+    reasons["outlier"] = int((keep & ~inliers).sum())
+    keep &= inliers
     if keep.sum() > 10:
         cluster = main_cluster_mask(np.where(keep[:, None], points, np.nan), eps_mm=3.0 * scale)
         reasons["clutter"] = int((keep & ~cluster).sum())
