@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
 from asbuilt.compare import NominalSurface, face_statistics, signed_distances
+from asbuilt.compare._exact import DECIDE_RANGE_MARGINS
 
 bd = pytest.importorskip("build123d")
 
@@ -52,9 +55,13 @@ def test_cylinder_exact_distances_remove_the_chord_error(make_cad, cylinder_sdf,
     ])  # fmt: skip
     truth = cylinder_sdf(points, RADIUS, HEIGHT / 2)
     result = signed_distances(points, nominal)
-    np.testing.assert_allclose(result.distance_mm, truth, rtol=0.0, atol=ATOL_ITERATIVE)
-    np.testing.assert_allclose(np.linalg.norm(points - result.closest_mm, axis=1), np.abs(truth), rtol=0.0,
-                               atol=ATOL_ITERATIVE)
+    # exact within the range the OCCT path covers near B-rep edges; beyond it, within the chord
+    near = np.abs(truth) <= DECIDE_RANGE_MARGINS * 2.0 * cad.chordal_tolerance_mm
+    assert near.mean() > 0.8
+    np.testing.assert_allclose(result.distance_mm[near], truth[near], rtol=0.0, atol=ATOL_ITERATIVE)
+    np.testing.assert_allclose(np.linalg.norm(points - result.closest_mm, axis=1)[near], np.abs(truth[near]),
+                               rtol=0.0, atol=ATOL_ITERATIVE)
+    assert np.abs(result.distance_mm - truth).max() <= cad.chordal_tolerance_mm
     assert np.abs(signed_distances(points, cad, exact=False).distance_mm - truth).max() >= 0.5 * sagitta
 
 
@@ -173,3 +180,28 @@ def test_face_statistics_use_exact_areas(make_cad, rng: np.random.Generator) -> 
     assert all(r["area_mm2"] == pytest.approx(np.pi * RADIUS**2, rel=1e-12) for r in caps)
     again = face_statistics(signed_distances(points, cad, exact=False), cad)  # from the CadPart itself
     assert [r["surface_type"] for r in again] == nominal.face_kinds
+
+
+def test_points_far_off_an_edge_keep_the_mesh_value(make_cad, box_sdf, monkeypatch: pytest.MonkeyPatch,
+                                                    rng: np.random.Generator) -> None:
+    """Beyond the OCCT path's range the mesh value stays (within the chord): a bad pose cannot take minutes."""
+    from asbuilt.compare import _exact
+
+    half = np.array([20.0, 15.0, 10.0])
+    cad = make_cad(bd.Box(*(2 * half)), chordal_tolerance_mm=0.01)
+    decided: list[int] = []
+    original = _exact.ExactFaces._decide
+
+    def counting(self: Any, points: np.ndarray, tri: np.ndarray, mesh_d: np.ndarray) -> Any:
+        decided.append(len(points))
+        return original(self, points, tri, mesh_d)
+
+    monkeypatch.setattr(_exact.ExactFaces, "_decide", counting)
+    # round the edges and corners, 3-6 mm out: the closest points are on B-rep edges and vertices
+    direction = rng.normal(size=(2000, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    corner = np.sign(direction) * half
+    points = corner + rng.uniform(3.0, 6.0, (2000, 1)) * np.abs(direction) * np.sign(direction)
+    result = signed_distances(points, NominalSurface(cad))
+    assert sum(decided) == 0
+    np.testing.assert_allclose(result.distance_mm, box_sdf(points, half), rtol=0.0, atol=cad.chordal_tolerance_mm)

@@ -20,11 +20,14 @@ Which value a point gets:
    boundary of ``f``'s triangle patch (where the true closest point may be on a neighbouring face
    or on a B-rep edge), and the exact and the mesh distance differ by less than the margin (the
    mesh is within the chordal tolerance of the surface, so the true distance is too).
-3. Every other point is decided by OCCT, one by one: each face around the closest triangle is
+3. Every other point within ``DECIDE_RANGE_MARGINS`` margins (1 mm at the default 0.01 mm chord)
+   of the mesh is decided by OCCT, one by one: each face around the closest triangle is
    projected; a foot that ``BRepClass_FaceClassifier`` puts inside (or on) its face is a candidate,
    and where no inside foot is nearer, ``BRepExtrema_DistShapeShape`` gives the distance to the
    trimmed face (its closest point is then on a B-rep edge or vertex).
-4. If none of that succeeds, the mesh value stays (its error is at most the chordal tolerance).
+4. If none of that succeeds, or the point is farther (a defect, clutter, a bad pose: such points
+   near B-rep edges took OCCT minutes by the million), the mesh value stays: its error is at most
+   the chordal tolerance, under 1 % of such a distance.
 
 Signs: an accepted exact value takes the sign of the exact surface's outward normal (the face's
 parametric normal, flipped for ``TopAbs_REVERSED`` faces); a value measured to a B-rep edge takes
@@ -44,6 +47,9 @@ from asbuilt.compare._closest import MeshHits, MeshQuery
 __all__ = ["SURFACE_KINDS", "ExactFaces", "describe_faces"]
 
 logger = logging.getLogger(__name__)
+
+#: points farther than this many acceptance margins from the mesh keep the mesh value near B-rep edges
+DECIDE_RANGE_MARGINS = 50.0
 
 SURFACE_KINDS = ("plane", "cylinder", "cone", "sphere", "torus", "bezier", "bspline", "revolution",
                  "extrusion", "offset", "other")  # fmt: skip
@@ -510,7 +516,7 @@ class ExactFaces:
             rows = np.flatnonzero(face == index)
             exact_foot[rows], exact_d[rows] = self._project(int(index), points_mm[rows])
         accept = self._acceptable(points_mm, hits, face, exact_d, exact_foot)
-        slow = np.flatnonzero(~accept)
+        slow = np.flatnonzero(~accept & (np.abs(hits.distance_mm) <= DECIDE_RANGE_MARGINS * self.margin_mm))
         if slow.size:
             logger.debug("exact refinement: %d of %d points near B-rep edges decided by OCCT", slow.size, m)
             exact_d[slow], exact_foot[slow] = self._decide(points_mm[slow], hits.triangle_id[slow],

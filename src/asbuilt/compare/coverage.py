@@ -193,7 +193,8 @@ def scan_coverage(
         sample_face = np.concatenate(faces_of)
         weight = np.concatenate(weights)
 
-    feet_tree = cKDTree(feet)
+    # sliding-midpoint trees (no median split, no node shrinking) build ~2x faster on a million points
+    feet_tree = cKDTree(feet, balanced_tree=False, compact_nodes=False)
     if feet.shape[0] >= 2:
         probe = feet if feet.shape[0] <= _SPACING_SAMPLE else feet[gen.choice(feet.shape[0], _SPACING_SAMPLE,
                                                                               replace=False)]
@@ -211,7 +212,8 @@ def scan_coverage(
     covered = foot_distance <= radius
     distance = np.full(sample_points.shape[0], np.inf)
     if covered.any():
-        distance[covered], _ = cKDTree(raw).query(sample_points[covered], workers=-1)
+        raw_tree = cKDTree(raw, balanced_tree=False, compact_nodes=False)
+        distance[covered], _ = raw_tree.query(sample_points[covered], workers=-1)
     covered_pct = float(100.0 * weight[covered].sum() / weight.sum())
     hausdorff = float(distance[covered].max()) if covered.any() else None
     face_pct = None
