@@ -129,6 +129,19 @@ class _Analytic:
         raise ValueError(self.kind)  # pragma: no cover - kinds are fixed at construction
 
 
+def _groups(labels: np.ndarray, rows: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """``rows`` grouped by their ``labels`` (both (M,)): [(label, rows with it)], labels ascending.
+
+    One sort instead of a comparison of every row with every distinct label (faces x points).
+    """
+    if labels.size == 0:
+        return []
+    order = np.argsort(labels, kind="stable")
+    values, starts = np.unique(labels[order], return_index=True)
+    ends = np.append(starts[1:], order.size)
+    return [(int(v), rows[order[a:b]]) for v, a, b in zip(values, starts, ends, strict=True)]
+
+
 def _surface_kind(type_name: str) -> str:
     return {
         "GeomAbs_Plane": "plane", "GeomAbs_Cylinder": "cylinder", "GeomAbs_Cone": "cone",
@@ -420,21 +433,17 @@ class ExactFaces:
         # the nearer face; clearly off the mesh: it is not a candidate; in between: ask OCCT.
         neighbours = self.tri_neighbours[hits.triangle_id]
         for k in range(neighbours.shape[1]):
-            for index in np.unique(neighbours[:, k]):
-                if index < 0:
-                    continue
-                rows = np.flatnonzero((neighbours[:, k] == index) & ok)
-                if not rows.size:
-                    continue
-                analytic = self.analytic[int(index)]
+            candidates = np.flatnonzero(ok & (neighbours[:, k] >= 0))
+            for index, rows in _groups(neighbours[candidates, k], candidates):
+                analytic = self.analytic[index]
                 assert analytic is not None  # neighbours are analytic by construction
                 foot_g, _, d_g = analytic.project(points_mm[rows])
-                d_g = d_g * self.sign[int(index)]
+                d_g = d_g * self.sign[index]
                 nearer = np.abs(d_g) < np.abs(exact_d[rows])
                 rows, foot_g, d_g = rows[nearer], foot_g[nearer], d_g[nearer]
                 if not rows.size:
                     continue
-                on, off = self._on_patch(foot_g, int(index))
+                on, off = self._on_patch(foot_g, index)
                 exact_d[rows[on]] = d_g[on]
                 exact_foot[rows[on]] = foot_g[on]
                 ok[rows[~on & ~off]] = False
@@ -469,9 +478,8 @@ class ExactFaces:
         row, face = pairs[:, 0], pairs[:, 1]
         foot = np.full((row.shape[0], 3), np.nan)
         d = np.full(row.shape[0], np.nan)
-        for index in np.unique(face):
-            sel = np.flatnonzero(face == index)
-            foot[sel], d[sel] = self._project(int(index), points_mm[row[sel]])
+        for index, sel in _groups(face, np.arange(face.size)):
+            foot[sel], d[sel] = self._project(index, points_mm[row[sel]])
         finite = np.isfinite(d)
         inside = np.zeros(row.shape[0], dtype=bool)
         on, off = self._on_patch(np.where(finite[:, None], foot, 0.0), face)
@@ -512,9 +520,8 @@ class ExactFaces:
         face = self.face_ids[hits.triangle_id]
         exact_d = np.full(m, np.nan)
         exact_foot = np.full((m, 3), np.nan)
-        for index in np.unique(face):
-            rows = np.flatnonzero(face == index)
-            exact_foot[rows], exact_d[rows] = self._project(int(index), points_mm[rows])
+        for index, rows in _groups(face, np.arange(m)):
+            exact_foot[rows], exact_d[rows] = self._project(index, points_mm[rows])
         accept = self._acceptable(points_mm, hits, face, exact_d, exact_foot)
         slow = np.flatnonzero(~accept & (np.abs(hits.distance_mm) <= DECIDE_RANGE_MARGINS * self.margin_mm))
         if slow.size:
