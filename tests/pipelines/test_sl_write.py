@@ -19,10 +19,14 @@ def _mesh(rng: np.random.Generator, colors: bool) -> Mesh:
     return Mesh(vertices, faces, rng.integers(0, 256, size=(500, 3)).astype(np.uint8) if colors else None)
 
 
-@pytest.mark.parametrize("colors", [True, False])
-def test_ply_is_byte_identical_to_io(tmp_path: Path, colors: bool) -> None:
+@pytest.mark.parametrize(("colors", "chunk"), [(True, 1 << 19), (True, 128), (False, 128)])
+def test_ply_is_byte_identical_to_io(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, colors: bool,
+                                     chunk: int) -> None:
+    import asbuilt.pipelines.sl as sl
+
     mesh = _mesh(np.random.default_rng(1), colors)
     write_mesh(tmp_path / "io.ply", mesh)
+    monkeypatch.setattr(sl, "_CHUNK", chunk)
     _write_mesh_ply(tmp_path / "bulk.ply", mesh)
     assert (tmp_path / "bulk.ply").read_bytes() == (tmp_path / "io.ply").read_bytes()
     back = read_mesh(tmp_path / "bulk.ply")
@@ -35,7 +39,7 @@ def test_stl_is_byte_identical_to_io(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
     mesh = _mesh(np.random.default_rng(2), True)
     write_mesh(tmp_path / "io.stl", mesh)
-    monkeypatch.setattr(sl, "_STL_CHUNK", 256)  # several chunks, the last one short
+    monkeypatch.setattr(sl, "_CHUNK", 256)  # several chunks, the last one short
     _write_mesh_stl(tmp_path / "bulk.stl", mesh)
     assert (tmp_path / "bulk.stl").read_bytes() == (tmp_path / "io.stl").read_bytes()
     assert len(read_mesh(tmp_path / "bulk.stl").faces) == len(mesh.faces)

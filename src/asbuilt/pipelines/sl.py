@@ -444,7 +444,8 @@ def write_reconstruction(outdir: Path, result: SlReconstruction, *, stl: bool = 
 # call per face) and ~2.5 s in STL (trimesh). The files are byte for byte the ones it writes.
 
 _STL_FACE = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attributes", "<u2")])
-_STL_CHUNK = 1 << 19  # triangles converted at a time (26 MB of records)
+_PLY_FACE = np.dtype([("count", "u1"), ("vertex_indices", "<i4", (3,))])
+_CHUNK = 1 << 19  # vertices or triangles converted at a time (at most 26 MB of records)
 
 
 def _write_mesh_ply(path: Path, mesh: Mesh) -> None:
@@ -455,23 +456,27 @@ def _write_mesh_ply(path: Path, mesh: Mesh) -> None:
     columns = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
     if mesh.vertex_colors is not None:
         columns += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-    vertex = np.empty(len(mesh.vertices_mm), dtype=columns)
-    for i, name in enumerate("xyz"):
-        vertex[name] = mesh.vertices_mm[:, i]
-    if mesh.vertex_colors is not None:
-        for i, name in enumerate(("red", "green", "blue")):
-            vertex[name] = mesh.vertex_colors[:, i]
-    face = np.empty(len(mesh.faces), dtype=[("count", "u1"), ("vertex_indices", "<i4", (3,))])
-    face["count"] = 3
-    face["vertex_indices"] = mesh.faces
     types = {"<f8": "double", "u1": "uchar"}
     header = ["ply", "format binary_little_endian 1.0", "comment asbuilt: coordinates in mm",
-              f"element vertex {len(vertex)}", *(f"property {types[t]} {name}" for name, t in columns),
-              f"element face {len(face)}", "property list uchar int vertex_indices", "end_header"]
+              f"element vertex {len(mesh.vertices_mm)}", *(f"property {types[t]} {name}" for name, t in columns),
+              f"element face {len(mesh.faces)}", "property list uchar int vertex_indices", "end_header"]
     with atomic_write(path) as handle:
         handle.write(("\n".join(header) + "\n").encode("ascii"))
-        vertex.tofile(handle)
-        face.tofile(handle)
+        for start in range(0, len(mesh.vertices_mm), _CHUNK):
+            part = slice(start, start + _CHUNK)
+            vertex = np.empty(len(mesh.vertices_mm[part]), dtype=columns)
+            for i, name in enumerate("xyz"):
+                vertex[name] = mesh.vertices_mm[part, i]
+            if mesh.vertex_colors is not None:
+                for i, name in enumerate(("red", "green", "blue")):
+                    vertex[name] = mesh.vertex_colors[part, i]
+            vertex.tofile(handle)
+        for start in range(0, len(mesh.faces), _CHUNK):
+            faces = mesh.faces[start:start + _CHUNK]
+            face = np.empty(len(faces), dtype=_PLY_FACE)
+            face["count"] = 3
+            face["vertex_indices"] = faces
+            face.tofile(handle)
 
 
 def _write_mesh_stl(path: Path, mesh: Mesh) -> None:
@@ -481,9 +486,10 @@ def _write_mesh_stl(path: Path, mesh: Mesh) -> None:
     x, y, z = (np.ascontiguousarray(mesh.vertices_mm[:, k]) for k in range(3))
     with atomic_write(path) as handle:
         handle.write(bytes(80) + np.uint32(len(mesh.faces)).tobytes())
-        for start in range(0, len(mesh.faces), _STL_CHUNK):
-            faces = mesh.faces[start:start + _STL_CHUNK]
-            record = np.zeros(len(faces), dtype=_STL_FACE)
+        for start in range(0, len(mesh.faces), _CHUNK):
+            faces = mesh.faces[start:start + _CHUNK]
+            record = np.empty(len(faces), dtype=_STL_FACE)  # not zeros: calloc maps fresh pages each chunk
+            record["attributes"] = 0
             for k in range(3):
                 corner = faces[:, k]
                 for axis, plane in enumerate((x, y, z)):

@@ -390,8 +390,10 @@ def decode_capture(capture: Capture, options: DecodeOptions | None = None, *, wo
     with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
         list(pool.map(band, range(0, h, _BAND_ROWS)))
     valid = lit & ~saturated & ~gray_error & ~low_mod & ~unwrap
-    px = np.where(valid, position["x"], np.nan) if "x" in position else np.full((h, w), np.nan)
-    py = np.where(valid, position["y"], np.nan) if "y" in position else np.full((h, w), np.nan)
+    for pos in position.values():
+        pos[~valid] = np.nan
+    px = position["x"] if "x" in position else np.full((h, w), np.nan)
+    py = position["y"] if "y" in position else np.full((h, w), np.nan)
     if not valid.any():
         raise ReconstructionError("no camera pixel could be decoded",
                                   hint="check that the projector lights the part, the exposure, and the frame order")

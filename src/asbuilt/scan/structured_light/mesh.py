@@ -78,8 +78,8 @@ def grid_mesh(points_mm: np.ndarray, valid: np.ndarray | None = None, *, focal_p
         faces = _band_faces(P[rows], ok[rows], limit_factor=limit_factor, max_edge_mm=max_edge_mm)
         return [vertex_of[rows].ravel()[f] for f in faces]
 
-    # bands of rows whose temporaries fit in the CPU cache (on one thread ~35 % less CPU time than
-    # whole-image arrays at 2 MP), meshed in parallel: numpy releases the GIL
+    # bands of rows whose temporaries fit in the CPU cache (on one thread a quarter to a third less
+    # CPU time than whole-image arrays at 2 MP), meshed in parallel: numpy releases the GIL
     with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
         bands = list(pool.map(band, range(0, h - 1, _BAND_ROWS)))
     faces = np.concatenate([b[kind] for kind in range(4) for b in bands])

@@ -190,35 +190,35 @@ def triangulate(decoded: Decoded, calibration: ProCamCalibration, *, min_angle_d
         several pixels).
     workers : int, optional
         Threads (default: one per CPU). The pixels are solved in chunks whose temporaries fit in
-        the CPU cache: on one thread ~40 % less CPU time than whole-image arrays (fresh process,
-        2 MP); OpenCV's undistortion, two thirds of the rest, and numpy release the GIL.
+        the CPU cache (on one thread ~40 % less CPU time than whole-image arrays, in a fresh process
+        at 2 MP); OpenCV's undistortion, two thirds of the time, and numpy release the GIL.
     """
     h, w = decoded.shape
     calibration.check_sizes((w, h), decoded.projector_size, where="decoded capture")
-    rows, cols = np.nonzero(decoded.valid)  # row-major, the order boolean-mask assignment fills
-    xp = decoded.projector_x[rows, cols]
-    yp = decoded.projector_y[rows, cols]
-    pixels = np.column_stack([cols, rows]).astype(np.float64)
+    pixel = np.flatnonzero(decoded.valid)  # row-major flat pixel indices
     has_x, has_y = "x" in decoded.axes, "y" in decoded.axes
     method = "ray-ray" if has_x and has_y else f"ray-plane-{'x' if has_x else 'y'}"
-    bounds = list(range(0, len(rows), _CHUNK)) + [len(rows)]
+    valid = np.zeros((h, w), dtype=bool)
+    points = np.full((h, w, 3), np.nan)
+    gap_map = np.full((h, w), np.nan)
+    angle_map = np.full((h, w), np.nan)
 
-    def solve(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        part = slice(bounds[k], bounds[k + 1])
-        return _triangulate_chunk(pixels[part], xp[part], yp[part], calibration, method=method,
-                                  min_angle_deg=min_angle_deg, max_gap_mm=max_gap_mm)
+    def solve(start: int) -> None:
+        """Triangulate pixels ``start`` to ``start + _CHUNK`` into the (disjoint) pixels of the maps."""
+        index = pixel[start:start + _CHUNK]
+        rows, cols = np.divmod(index, w)
+        xyz, gap, angle, ok = _triangulate_chunk(
+            np.column_stack([cols, rows]).astype(np.float64), decoded.projector_x.ravel()[index],
+            decoded.projector_y.ravel()[index], calibration, method=method, min_angle_deg=min_angle_deg,
+            max_gap_mm=max_gap_mm)
+        index = index[ok]
+        valid.ravel()[index] = True
+        points.reshape(-1, 3)[index] = xyz[ok]
+        gap_map.ravel()[index] = gap[ok]
+        angle_map.ravel()[index] = angle[ok]
 
     with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-        chunks = list(pool.map(solve, range(len(bounds) - 1)))
-    ok = np.concatenate([c[3] for c in chunks])
-    valid = np.zeros((h, w), dtype=bool)
-    valid[rows[ok], cols[ok]] = True
-    points = np.full((h, w, 3), np.nan)
-    points[valid] = np.concatenate([c[0][c[3]] for c in chunks])
-    gap_map = np.full((h, w), np.nan)
-    gap_map[valid] = np.concatenate([c[1][c[3]] for c in chunks])
-    angle_map = np.full((h, w), np.nan)
-    angle_map[valid] = np.concatenate([c[2][c[3]] for c in chunks])
+        list(pool.map(solve, range(0, len(pixel), _CHUNK)))
     for a_ in (points, valid, gap_map, angle_map):
         a_.setflags(write=False)
     return Triangulation(points, valid, gap_map, angle_map, method)
