@@ -27,8 +27,9 @@ that much.
 outlier removal, largest DBSCAN cluster, FPFH + RANSAC global registration, point-to-plane ICP
 with a Tukey loss against points sampled on the CAD, and ``RaycastingScene.compute_signed_distance``.
 
-**Speed.** ``inspect_scan`` + writing the run folder, in a fresh process each (peak memory), on
-scans of the NIST FTC 06 part (114k triangles at 0.01 mm chord) of about 250k, 500k and 1M points.
+**Speed.** ``asbuilt inspect`` end to end (engine imports, reading the PLY and the STEP, every stage,
+writing the run folder), in a fresh process each (peak memory), median of three, on scans of the
+NIST FTC 06 part (114k triangles at 0.01 mm chord) of 250k, 500k and 1M points (within 3 %).
 
 **Bunny.** Each real Stanford range scan registered to ``bun_zipper.ply`` by ``align_scan_to_cad``
 (scaled to mm) from its raw frame; the pose error against ``bun.conf``.
@@ -56,6 +57,7 @@ PARTS = ["box", "cylinder", "l_bracket", "plate_with_holes", "slotted_bar", "blo
 SYMMETRIC = {"box", "cylinder"}
 TRIALS_PER_PART = {"nist_ftc_06": 5}
 DEFAULT_TRIALS = 7  # 5 mesh parts x 7 + block 10 + NIST 5 = 50
+SPEED_REPEATS = 3
 
 
 # --------------------------------------------------------------------------- the parts and their scans
@@ -277,41 +279,61 @@ def _trial_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- speed
 
-def _speed_job(points: int) -> dict[str, Any]:
-    """One speed job (in its own process): scan the NIST part with ~``points`` points, inspect, write."""
+def _speed_scan(points: int, path: Path) -> int:
+    """Write a scan of the NIST part with ``points`` points (within 3 %) to ``path``; return its size."""
     from asbuilt.io import read_cad, write_point_cloud
-    from asbuilt.pipelines.inspect import inspect_scan, write_inspection
     from asbuilt.synth.scan import Bump, scan_cad
 
     mesh = read_cad(NIST_STEP, chordal_tolerance_mm=0.01).mesh
-    tri = mesh.triangles_mm
-    area = float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum() / 2.0)
-    # the scanners see a bit under half the part's area
-    spacing = math.sqrt(0.9 * area / points)
-    scan = scan_cad(mesh, bumps=[Bump((0.0, 0.0, 0.0), 10.0, 0.2)], noise_mm=0.01, spacing_mm=spacing,
-                    outlier_fraction=0.02, table=False, rng=1)
+
+    def scan(spacing: float) -> Any:
+        return scan_cad(mesh, bumps=[Bump((0.0, 0.0, 0.0), 10.0, 0.2)], noise_mm=0.01, spacing_mm=spacing,
+                        outlier_fraction=0.02, table=False, rng=1)
+
+    # the share of the part's area the random scanner sees is not known in advance: a pilot at a tenth
+    # of the density measures the points per mm² of spacing, then the real scan
+    pilot_spacing = math.sqrt(10.0) * math.sqrt(mesh.area_mm2() / points)
+    pilot = len(scan(pilot_spacing).points_mm)
+    result = scan(pilot_spacing * math.sqrt(pilot / points))
+    write_point_cloud(path, result.cloud())
+    return len(result.points_mm)
+
+
+def _speed_job(scan_path: str) -> dict[str, Any]:
+    """One speed job (in its own process): ``asbuilt inspect`` on the scan, timed from the command's start.
+
+    The command runs in this process (``asbuilt.cli.app.run``), so the time includes importing the engines
+    (Open3D, OCP, SciPy, matplotlib), reading both files, every stage and writing the run folder, as a
+    user's run does; only the interpreter's own start (~0.05 s) is outside.
+    """
+    start = time.perf_counter()
+    from asbuilt.cli.app import run
+
     with tempfile.TemporaryDirectory() as tmp:
-        scan_path = Path(tmp) / "scan.ply"
-        write_point_cloud(scan_path, scan.cloud())
-        start = time.perf_counter()
-        result = inspect_scan(scan_path, NIST_STEP, rng=0)
-        inspected = time.perf_counter() - start
         out = Path(tmp) / "run"
-        out.mkdir()
-        write_inspection(out, result)
+        code = run(["-q", "inspect", scan_path, "--cad", str(NIST_STEP), "--tolerance", "0.1", "--out", str(out)])
         total = time.perf_counter() - start
-    return {"points": len(scan.points_mm), "triangles": len(mesh.faces), "inspect_s": inspected, "total_s": total,
-            "timings_s": result.report.provenance["timings_s"]}
+        report = json.loads((out / "inspection.json").read_text())
+    return {"exit_code": code, "total_s": total, "inspect_s": report["provenance"]["wall_time_s"],
+            "timings_s": report["provenance"]["timings_s"], "kept": report["deviation"]["count"],
+            "excluded": report["deviation"]["excluded"]}
 
 
 def _speed() -> list[dict[str, Any]]:
     rows = []
-    for target in (250_000, 500_000, 1_000_000):
-        result = run_job("benchmarks.inspect_bench", ["job", str(target)])
-        result["s_per_mpt"] = result["total_s"] / (result["points"] / 1e6)
-        rows.append(result)
-        print(f"  {result['points']} points: inspect {result['inspect_s']:.2f} s, with writing "
-              f"{result['total_s']:.2f} s, peak {result['peak_rss_mb']:.0f} MB", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for target in (250_000, 500_000, 1_000_000):
+            scan_path = Path(tmp) / f"scan_{target}.ply"
+            points = run_job("benchmarks.inspect_bench", ["scan", str(target), str(scan_path)])["points"]
+            runs = [run_job("benchmarks.inspect_bench", ["job", str(scan_path)]) for _ in range(SPEED_REPEATS)]
+            result = sorted(runs, key=lambda r: r["total_s"])[len(runs) // 2]  # the median run
+            result["points"] = points
+            result["total_s_runs"] = [r["total_s"] for r in runs]
+            result["s_per_mpt"] = result["total_s"] / (points / 1e6)
+            rows.append(result)
+            stages = ", ".join(f"{k} {v:.2f}" for k, v in result["timings_s"].items())
+            print(f"  {points} points: end to end {result['total_s']:.2f} s (median of {SPEED_REPEATS}; "
+                  f"stages: {stages}), peak {result['peak_rss_mb']:.0f} MB", flush=True)
     return rows
 
 
@@ -365,9 +387,9 @@ def main(parts: list[str] | None = None) -> None:
         print_table("trials", results["trials"], columns)
         print(json.dumps(summary["trials"], indent=1))
     if "speed" in chosen:
-        print("speed: NIST FTC 06 (114k triangles), inspect + write, fresh process per size", flush=True)
+        print("speed: NIST FTC 06 (114k triangles), asbuilt inspect end to end, fresh process per run", flush=True)
         results["speed"] = _speed()
-        print_table("speed", results["speed"], ["points", "triangles", "inspect_s", "total_s", "s_per_mpt",
+        print_table("speed", results["speed"], ["points", "kept", "inspect_s", "total_s", "s_per_mpt",
                                                 "peak_rss_mb"])
     if "bunny" in chosen and BUNNY.exists():
         print("Stanford bunny: each range scan registered to bun_zipper.ply", flush=True)
@@ -381,6 +403,8 @@ def main(parts: list[str] | None = None) -> None:
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "job":
-        print(json.dumps(_speed_job(int(sys.argv[2]))))
+        print(json.dumps(_speed_job(sys.argv[2])))
+    elif len(sys.argv) > 1 and sys.argv[1] == "scan":
+        print(json.dumps({"points": _speed_scan(int(sys.argv[2]), Path(sys.argv[3]))}))
     else:
         main(sys.argv[1:])

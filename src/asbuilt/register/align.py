@@ -7,8 +7,9 @@ Strategy (DESIGN §11: single-hypothesis global registration is the peers' weak 
 2. Hypotheses: bounding box + centroid (2), principal axes under all 24 proper sign/axis permutations,
    and ``n_ransac`` FPFH + RANSAC runs (:mod:`asbuilt.register.coarse`).
 3. Refine all of them at once on the subsample with robust (Tukey) point-to-plane ICP on the exact
-   CAD triangles (:func:`asbuilt.register.icp.refine_batch`): a few screening iterations for all,
-   then the best ``KEEP_AFTER_SCREEN`` distinct ones to convergence.
+   CAD triangles (:func:`asbuilt.register.icp.refine_batch`): a few screening iterations for all
+   on ``SCREEN_POINTS`` of the subsample, then the best ``KEEP_AFTER_SCREEN`` distinct ones to
+   convergence on all of it.
 4. Score each refined pose (lower is better)::
 
        score = mean_i min(d_i² / τ², 1)  +  W_COVERAGE · (1 − coverage)
@@ -71,6 +72,8 @@ DENSE_POINTS = 20_000
 SPARSE_SHARE = 0.2
 #: screening iterations given to every hypothesis, and how many distinct ones survive the screening
 SCREEN_ITERATIONS = 8
+#: of the ``candidate_points``, how many the screening uses (it only ranks the ~30 hypotheses)
+SCREEN_POINTS = 1000
 KEEP_AFTER_SCREEN = 8
 #: most tied poses refined at full resolution
 MAX_TIED = 4
@@ -332,9 +335,12 @@ def align_scan_to_cad(
     all_sources = list(sources)
 
     # screening: a few iterations for every hypothesis, then the best distinct ones run to convergence
-    screen = refine_batch(sub, surface, starts, max_iterations=SCREEN_ITERATIONS, tolerance_mm=1e-5 * diagonal,
-                          kernel=kernel, start_sigma_mm=voxel, exact_distances=False)
-    screen_scored = _score(screen, sub, cad_samples, _tau(screen, diagonal), cover_mm)
+    screen_sub = sub
+    if sub.shape[0] > SCREEN_POINTS:
+        screen_sub = sub[gen.choice(sub.shape[0], SCREEN_POINTS, replace=False)]
+    screen = refine_batch(screen_sub, surface, starts, max_iterations=SCREEN_ITERATIONS,
+                          tolerance_mm=1e-5 * diagonal, kernel=kernel, start_sigma_mm=voxel, exact_distances=False)
+    screen_scored = _score(screen, screen_sub, cad_samples, _tau(screen, diagonal), 2.0 * _spacing(screen_sub))
     screen_order = np.argsort(screen_scored.score, kind="stable")
     kept = _distinct(screen, screen_order, sub, voxel)[:KEEP_AFTER_SCREEN]
     coarse = refine_batch(sub, surface, [screen[k].cad_from_scan for k in kept], max_iterations=30,
