@@ -93,3 +93,24 @@ def test_rectangle_dimensions_and_holes(rng: np.random.Generator) -> None:
 def test_degenerate_rings() -> None:
     with pytest.raises(InvalidValueError):
         fit_primitives(np.zeros((5, 2)), tolerance_mm=0.05)
+
+
+def test_slow_edge_wander_is_not_shape() -> None:
+    """A straight edge located with a slow wander (~0.25 px over tens of pixels: texture, a shadow narrower
+    than the blur) stays one line when the pixel size is known; without it the wander splits the edges."""
+    rng = np.random.default_rng(3)
+    px = 0.5  # mm per pixel; edge points ~1 px apart
+    corners = [np.array(c, float) for c in ((0, 0), (120, 0), (120, 80), (0, 80))]
+    ring = []
+    for p, q in zip(corners, corners[1:] + corners[:1], strict=True):
+        length = float(np.linalg.norm(q - p))
+        t = np.arange(0.0, 1.0, px / length)
+        e = (q - p) / length
+        outward = np.array([e[1], -e[0]])  # the ring runs counter-clockwise
+        wander = 0.12 * np.sin(2 * np.pi * t * length / 15.0 + rng.uniform(0, 2 * np.pi))
+        ring.append(p + t[:, None] * (q - p) + (wander + rng.normal(0, 0.01, len(t)))[:, None] * outward)
+    outline = np.vstack(ring)
+    assert len(measure_profile(outline, []).primitives) > 4
+    m = measure_profile(outline, [], pixel_mm=px)
+    assert [p.kind for p in m.primitives] == ["line"] * 4
+    assert abs(m.bbox["width_mm"] - 120) < 0.05 and abs(m.bbox["height_mm"] - 80) < 0.05

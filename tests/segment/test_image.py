@@ -54,3 +54,27 @@ def test_part_at_border_and_nothing_to_segment(rng: np.random.Generator) -> None
     image[60:140, 0:120] = (60, 70, 80)
     with pytest.raises(SegmentationError, match="border"):
         segment_parts(image)
+
+
+def test_cast_shadow_stays_background() -> None:
+    """A low side light throws the plate's shadow across the white mat: the shadow keeps the paper's
+    chromaticity, so it must stay background (a luminance or Lab model takes much of it for the part)."""
+    from asbuilt.calibrate.markers import marker_mapping
+    from asbuilt.calibrate.mat import MatLayout
+
+    scene, cam, layout = photo_gauging_scene(3, (960, 720))
+    light = PointLight(np.array([700.0, -300.0, 500.0]), 0.8)  # ~35 degrees above the table
+    scene = dataclasses.replace(scene, lights=(light,), ambient=0.2)
+    render = render_photo(scene, cam, supersample=3, blur_sigma_px=0.8, noise=SensorNoise(3000.0, 4.0),
+                          gamma=2.2, rng=5)
+    ref, _ = marker_mapping(render.image, MatLayout.from_dict(layout), intrinsics=cam.intrinsics)
+    parts = segment_parts(render.image, exclude_px=ref.exclude_px, region_px=ref.region_px)
+    import cv2
+
+    truth = render.truth.object_id == 1
+    near = cv2.dilate(truth.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)  # the mask's 3 px latitude
+    shadow = ~near & (render.truth.lit_by == 0)
+    assert shadow.sum() > 0.05 * truth.sum()  # the test has teeth: a wide shadow
+    mask = parts[0].mask
+    assert (mask & shadow).sum() < 0.01 * shadow.sum()
+    assert (mask & truth).sum() / (mask | truth).sum() > 0.97

@@ -165,7 +165,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
                   search_px: float | None = None, image: np.ndarray | None = None) -> PhotoMeasurement:
     """Measure every part in one photo (see the module notes). ``image`` skips reading ``path``."""
     from asbuilt.profile.dimensions import measure_profile
-    from asbuilt.profile.outline import chromaticity, linear_gray, subpixel_rings, trace_regions
+    from asbuilt.profile.outline import linear_channels, subpixel_rings, trace_regions
     from asbuilt.profile.rectify import ring_to_mm
     from asbuilt.segment.image import check_image_quality, segment_parts
 
@@ -192,22 +192,24 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
     if thickness_mm is None:
         warnings.append("no --thickness: the outline is taken in the reference plane (a part of thickness t "
                         "reads larger by about t / camera height); no solid is written")
-    gray = linear_gray(image)
-    chroma = chromaticity(image)
+    linear = linear_channels(image)
     h, w = image.shape[:2]
+    work_px = math.sqrt(h * w / 500_000.0)  # full-resolution pixels per pixel of the segmentation's image
     if search_px is None:
-        search_px = max(4.0, 2.0 * math.sqrt(h * w / 500_000.0) + 2.0)
+        search_px = max(5.0, 2.5 * work_px + 3.0)
     rel = ref.mapping.uncertainty_mm_per_px / ref.mapping.mm_per_px
     objects, rings_px = [], []
     for part in parts:
         for outer, holes in trace_regions(part.mask):
-            o, hs = subpixel_rings(gray, part.mask, outer, holes, search_px=search_px, chroma=chroma)
+            o, hs = subpixel_rings(linear, part.mask, outer, holes, search_px=search_px,
+                                   smooth_px=max(1.5, work_px))
             if len(o.points_px) < 16:
                 continue
             mm, _ = ring_to_mm(o.points_px, o.normals, ref.mapping, t)
             hole_mm: list[tuple[np.ndarray, np.ndarray | None]] = [
                 ring_to_mm(hr.points_px, hr.normals, ref.mapping, t) for hr in hs if len(hr.points_px) >= 12]
-            objects.append(measure_profile(mm, hole_mm, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel))
+            objects.append(measure_profile(mm, hole_mm, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
+                                           pixel_mm=ref.mapping.mm_per_px))
             rings_px.append((o.points_px, [hr.points_px for hr in hs if len(hr.points_px) >= 12]))
     if not objects:
         from asbuilt.errors import SegmentationError

@@ -142,7 +142,8 @@ def _fit_view(name: str, photo: Any, index: int, heights: tuple[np.ndarray, list
     mapping = photo.reference.mapping
     rel = mapping.uncertainty_mm_per_px / mapping.mm_per_px
     outer, holes = _rings_mm(photo, index, heights)
-    in_mat = measure_profile(outer, [(h, None) for h in holes], tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel)
+    in_mat = measure_profile(outer, [(h, None) for h in holes], tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
+                             pixel_mm=mapping.mm_per_px)
     rotation = _straighten_deg(float(in_mat.bbox["angle_deg"]))
     if abs(rotation) > _MAX_STRAIGHTEN_DEG:
         rotation = 0.0
@@ -153,7 +154,7 @@ def _fit_view(name: str, photo: Any, index: int, heights: tuple[np.ndarray, list
         offset[1] = -lo[1]
     part = measure_profile(_to_part(outer, rotation, offset),
                            [(_to_part(h, rotation, offset), None) for h in holes],
-                           tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel)
+                           tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel, pixel_mm=mapping.mm_per_px)
     return part, rotation, offset
 
 
@@ -414,12 +415,17 @@ def _build_solid(views: Mapping[str, ViewResult], mode: str, thickness: float,
     size = max(hi - lo for e in extents.values() for lo, hi in e.values())
     items = [(*views[n].measured.loops(), n) for n in views]
     try:
-        return intersect_silhouettes(items, depth_mm=4.0 * size + 10.0)
+        solid = intersect_silhouettes(items, depth_mm=4.0 * size + 10.0)
     except ReconstructionError:
         raise
     except Exception as exc:  # OCCT's booleans raise their own types
         raise ReconstructionError(f"the silhouettes could not be intersected ({exc})",
                                   hint="check that every view shows the whole part") from None
+    # the part stands on the table: each front/side silhouette touches z = 0, but where a foot reads a few
+    # hundredths of a millimetre out of level it does so at one end only, which the other views may cut away
+    from build123d import Pos
+
+    return Pos(0.0, 0.0, -float(solid.bounding_box(optimal=True).min.Z)) * solid
 
 
 def _model(result: ReverseResult, photos: Mapping[str, str | Path], spec: Any, calibration: Any, mode: str,

@@ -102,7 +102,8 @@ def _min_rect(points: np.ndarray) -> dict[str, Any]:
 
 
 def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.ndarray | None]], *,
-                    tolerance_mm: float | None = None, scale_rel_uncertainty: float = 0.0) -> MeasuredObject:
+                    tolerance_mm: float | None = None, scale_rel_uncertainty: float = 0.0,
+                    pixel_mm: float = 0.0) -> MeasuredObject:
     """Fit primitives and compute the dimensions of one part.
 
     Parameters
@@ -112,16 +113,23 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
     holes : list of ``(points (M, 2), preferred (M,) bool or None)``
         Each hole's edge points; ``preferred`` marks the points seen directly against the background
         (the top rim: :func:`asbuilt.profile.rectify.ring_to_mm`), used alone for the circle when
-        they cover at least 150° of it (the bottom rim is seen beside the hole's wall, whose shading
-        biases its edge).
+        they cover at least 120° of it: the bottom rim is seen beside the hole's wall, a dark band
+        about as narrow as the blur that moves its edge ~0.25 px into the hole. The top rim is at most
+        half the circle, and a small hole's points lie ~7° apart, so it rarely spans 150°.
     tolerance_mm : float, optional
-        Chord tolerance of the primitives; default ``max(0.05 mm, 6 x edge noise)``.
+        Chord tolerance of the primitives; default ``max(0.05 mm, 6 x edge noise, pixel_mm / 2)``.
     scale_rel_uncertainty : float
         Relative standard uncertainty of the scale.
+    pixel_mm : float
+        Size (mm) of one image pixel at the outline (0: unknown). The edge noise is measured over a few
+        points, but the located edge also wanders slowly, by up to ~0.3 px over tens of pixels (the part's
+        texture, a shadow narrower than the blur beside the edge); a chord tolerance under half a pixel
+        would read that wander as shape and split a straight edge into short lines and shallow arcs.
     """
     outline = _ccw(np.asarray(outline_mm, dtype=np.float64), True)
     sigma = noise_mm(outline)
-    tol = float(tolerance_mm) if tolerance_mm is not None else max(0.05, 6.0 * sigma)
+    floor = max(0.05, 0.5 * float(pixel_mm))
+    tol = float(tolerance_mm) if tolerance_mm is not None else max(floor, 6.0 * sigma)
     prims = fit_primitives(outline, tolerance_mm=tol)
     fitted_ring = sample_primitives(prims)
     rel = float(scale_rel_uncertainty)
@@ -152,7 +160,7 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
             if preferred is not None and preferred.sum() >= 12:
                 ang = np.arctan2(*(ring[preferred] - ring.mean(axis=0)).T[::-1])
                 covered = _angular_cover(ang)
-                if covered >= math.radians(150.0):
+                if covered >= math.radians(120.0):
                     use = ring[preferred]
             circle, _ = fit_circle_trimmed(use)
             full = fit_circle(ring)

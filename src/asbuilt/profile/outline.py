@@ -13,12 +13,11 @@ engine in our stack locates a whole curved edge to a fraction of a pixel, so it 
    unlike the gradient maximum, it uses every sample of the profile;
 4. step 2–3 run twice, the second time centred on the first estimate.
 
-A part's outline (``multi_step``, what :func:`subpixel_rings` uses) may show several steps along one
-normal: the part's edge, a cast shadow's edge beyond it, a visible wall's foot. There the profile
-reaches twice as far inwards, every significant step is located by the half-level between its own ends,
-and the chromaticity chooses: a shadow keeps the background's chromaticity, a wall the part's
-(:func:`_choose_steps`). Shadows narrower than ~3 px next to a part of similar brightness are not yet
-told apart reliably.
+A part's outline (:func:`refine_outline`, what :func:`subpixel_rings` uses) may show several steps
+along one normal: the part's edge, a cast shadow's edge beyond it, a visible wall's foot, a hole's
+far wall. There the log-chromaticity (:func:`log_chromaticity`) tells where the material ends (a
+shadow keeps the background's chromaticity, a wall the part's), and the sharp luminance step at that
+place is the edge, located by the half level between its own neighbourhoods (:func:`_part_edges`).
 
 Points whose contrast is too low or whose edge lies at the end of the search window are flagged.
 """
@@ -30,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Ring", "chromaticity", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray",
-           "refine_ring", "subpixel_rings", "trace_regions"]
+__all__ = ["Ring", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray", "log_chromaticity",
+           "refine_outline", "refine_ring", "subpixel_rings", "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 
@@ -56,16 +55,21 @@ def linear_gray(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(0.0722 * lin[..., 0] + 0.7152 * lin[..., 1] + 0.2126 * lin[..., 2], dtype=np.float32)
 
 
-def chromaticity(image: np.ndarray) -> np.ndarray | None:
-    """(H, W, 2) float32 linear chromaticity ``(b, r) / (b + g + r)`` of a BGR photo (None for grey images),
-    lightly blurred (3 x 3): it does not change when a surface is darkened by a shadow."""
+def log_chromaticity(image: np.ndarray, *, blur_sigma_px: float = 1.0) -> np.ndarray | None:
+    """(H, W, 2) float32 ``(log(B/G), log(R/G))`` of a BGR photo in linear light (None for grey images).
+
+    A shadow or a light fading across the table scales the three linear channels alike, so this does not
+    change where a part's shadow falls: it tells a part from the table in or out of the shadow. The linear
+    image is blurred by ``blur_sigma_px`` first (a grey part and white paper differ by only ~0.05).
+    """
     import cv2
 
     if image.ndim != 3 or image.shape[2] < 3:
         return None
-    lin = cv2.GaussianBlur(linear_channels(image[..., :3]), (3, 3), 0)
-    total = np.maximum(lin.sum(axis=2), 1e-4)
-    return np.ascontiguousarray(np.stack([lin[..., 0] / total, lin[..., 2] / total], axis=2), dtype=np.float32)
+    lin = linear_channels(image[..., :3])
+    if blur_sigma_px > 0:
+        lin = cv2.GaussianBlur(lin, (0, 0), blur_sigma_px)
+    return np.ascontiguousarray(_log_chroma(lin), dtype=np.float32)
 
 
 def _smooth_closed(points: np.ndarray, sigma: float) -> np.ndarray:
@@ -142,203 +146,172 @@ def _crossings(profile: np.ndarray, offsets: np.ndarray, plateau: int, min_contr
     return shift, contrast, sigma
 
 
-def _step_runs(profile: np.ndarray, step: float, min_contrast: float, rel: float
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Significant monotone steps of each profile row: ``(row, lo, hi, contrast)`` per step, in row order.
+def _smooth_rows(values: np.ndarray, half: int) -> np.ndarray:
+    """Running mean over ``±half`` neighbouring rows of a closed ring's (N, ...) per-point values."""
+    n = len(values)
+    if half <= 0 or n < 2 * half + 1:
+        return values
+    padded = np.concatenate([values[-half:], values, values[:half]])
+    cs = np.cumsum(np.concatenate([np.zeros((1, *values.shape[1:])), padded]), axis=0)
+    return (cs[2 * half + 1:] - cs[:-2 * half - 1]) / (2 * half + 1)
 
-    The derivative is taken over 1 px (``±k`` samples); a step is a run of samples where it keeps one sign
-    and exceeds 15 % of the row's steepest slope; it spans the samples ``lo .. hi`` (the run widened by
-    ``k``). Steps whose rise is below ``min_contrast`` or below ``rel`` times the row's largest rise drop out.
+
+def _log_chroma(bgr: np.ndarray) -> np.ndarray:
+    """(..., 3) linear BGR -> (..., 2) ``(log(B/G), log(R/G))``."""
+    eps = 2e-3  # keeps the ratios of nearly black pixels (marker ink) finite and quiet
+    g = bgr[..., 1] + eps
+    return np.stack([np.log((bgr[..., 0] + eps) / g), np.log((bgr[..., 2] + eps) / g)], axis=-1)
+
+
+def _material_axis(colour_profiles: np.ndarray, plateau: int, smooth: int = 4
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The chromaticity along linear BGR profiles (N, S, 3), inside -> outside, on the material's axis.
+
+    The profiles are averaged over ``±smooth`` ring neighbours first. Returns ``(chroma (N, S, 2), c_in
+    (N, 2), dc (N, 2), informative (N,))``: the log-chromaticity, the inner plateau's (the part's
+    material) and the difference outer - inner plateau (the background's, lit or in shadow: a shadow
+    keeps its chromaticity). A row is informative where the plateaus differ by more than 5 sigma of
+    the noise of that difference (from the median absolute difference between the raw plateaus of ring
+    points ``2 smooth + 1`` apart), and by at least 0.01.
+    """
+    chroma = _log_chroma(_smooth_rows(colour_profiles, smooth))
+    c_in = chroma[:, :plateau].mean(axis=1)
+    dc = chroma[:, -plateau:].mean(axis=1) - c_in
+    ends = colour_profiles[:, -plateau:].mean(axis=1), colour_profiles[:, :plateau].mean(axis=1)
+    raw = _log_chroma(ends[0]) - _log_chroma(ends[1])
+    gap = 2 * smooth + 1
+    sigma = 0.0
+    if len(raw) > 2 * gap:
+        diff = np.linalg.norm(raw - np.roll(raw, gap, axis=0), axis=1)
+        sigma = 1.4826 * float(np.median(diff)) / math.sqrt(2.0) / math.sqrt(gap)
+    informative = np.linalg.norm(dc, axis=1) > max(0.01, 5.0 * sigma)
+    return chroma, c_in, dc, informative
+
+
+def _nearest_crossing(u: np.ndarray, level: float, centre: np.ndarray) -> np.ndarray:
+    """Per row, the sub-sample index where ``u`` crosses ``level`` nearest to ``centre`` (N,) (NaN if never)."""
+    n, s = u.shape
+    d = u - level
+    cross = np.signbit(d[:, :-1]) != np.signbit(d[:, 1:])
+    j = np.arange(s - 1)[None, :]
+    score = np.where(cross, np.abs(j + 0.5 - centre[:, None]), np.inf)
+    jj = np.argmin(score, axis=1)
+    rows = np.arange(n)
+    d0, d1 = d[rows, jj], d[rows, jj + 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(d1 != d0, d0 / (d0 - d1), 0.5)
+    return np.where(np.isfinite(score[rows, jj]), jj + frac, np.nan)
+
+
+def _steps(profile: np.ndarray, step: float, min_contrast: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sharp steps of each profile row (N, S): ``(row, index, contrast)`` per step, rows ascending.
+
+    A step is a local maximum of the slope magnitude (derivative over 1 px) whose rise over ±1.5 px is at
+    least ``min_contrast`` and at least a tenth of the row's largest such rise (a part's edge next to its
+    shadow can be a tenth of the shadow's own); noise gives low peaks.
     """
     n, s = profile.shape
     k = max(1, round(0.5 / step))
-    d = np.zeros_like(profile)
-    d[:, k:s - k] = (profile[:, 2 * k:] - profile[:, :s - 2 * k]) / (2 * k * step)
-    ad = np.abs(d)
-    amax = ad.max(axis=1, keepdims=True)
-    act = ad >= np.maximum(0.15 * amax, min_contrast / 3.0)
-    # two steps of one sign close together (a wall's foot, then a shadow's edge) share a run: split it where
-    # the slope dips below half of the steeper slopes on both sides within 1.5 px
-    from scipy.ndimage import maximum_filter1d
-
-    reach = max(2, round(1.5 / step))
-    left = maximum_filter1d(ad, reach, axis=1, origin=(reach - 1) // 2 if reach % 2 else reach // 2 - 1)
-    right = maximum_filter1d(ad, reach, axis=1, origin=-(reach // 2))
-    inner_min = np.zeros_like(act)
-    inner_min[:, 1:-1] = (ad[:, 1:-1] <= ad[:, :-2]) & (ad[:, 1:-1] <= ad[:, 2:])
-    act &= ~(inner_min & (ad < 0.5 * np.minimum(left, right)))
-    sgn = np.sign(d)
-    joined = np.zeros_like(act)
-    joined[:, 1:] = act[:, :-1] & act[:, 1:] & (sgn[:, 1:] == sgn[:, :-1])
-    start = act & ~joined
-    end = np.zeros_like(act)
-    end[:, :-1] = act[:, :-1] & ~joined[:, 1:]
-    end[:, -1] = act[:, -1]
-    rows, c0 = np.nonzero(start)
-    _, c1 = np.nonzero(end)  # runs never cross rows: both lists are in the same (row-major) order
-    lo = np.clip(c0 - k, 0, s - 1)
-    hi = np.clip(c1 + k, 0, s - 1)
-    contrast = profile[rows, hi] - profile[rows, lo]
-    rowmax = np.zeros(n)
-    np.maximum.at(rowmax, rows, np.abs(contrast))
-    keep = np.abs(contrast) >= np.maximum(min_contrast, rel * rowmax[rows])
-    return rows[keep], lo[keep], hi[keep], contrast[keep]
+    m = max(k + 1, round(1.5 / step))
+    ad = np.zeros_like(profile)
+    ad[:, k:s - k] = np.abs(profile[:, 2 * k:] - profile[:, :s - 2 * k])
+    rise = np.zeros_like(profile)
+    rise[:, m:s - m] = profile[:, 2 * m:] - profile[:, :s - 2 * m]
+    peak = np.zeros((n, s), bool)
+    peak[:, 1:-1] = (ad[:, 1:-1] >= ad[:, :-2]) & (ad[:, 1:-1] > ad[:, 2:])
+    strong = np.abs(rise)
+    peak &= strong >= np.maximum(min_contrast, 0.1 * strong.max(axis=1, keepdims=True))
+    rows, idx = np.nonzero(peak)
+    return rows, idx, rise[rows, idx]
 
 
-def _chroma_score(chroma_profiles: list[np.ndarray], plateau: int, smooth: int = 3
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """``(u (N, S), informative (N,))``: the chromaticity along each profile projected from the inner plateau's
-    (0) to the outer plateau's (1), averaged over ``±smooth`` neighbouring points of the ring; rows whose two
-    plateaus differ in chromaticity by less than ~4 sigma of the noise are not informative."""
-    raw_in = np.stack([c[:, :plateau].mean(axis=1) for c in chroma_profiles], axis=1)
-    sm = []
-    for c in chroma_profiles:
-        if smooth > 0 and len(c) > 2 * smooth + 1:
-            padded = np.concatenate([c[-smooth:], c, c[:smooth]])
-            cs = np.cumsum(np.vstack([np.zeros((1, c.shape[1])), padded]), axis=0)
-            c = (cs[2 * smooth + 1:] - cs[:-2 * smooth - 1]) / (2 * smooth + 1)
-        sm.append(c)
-    c_in = np.stack([c[:, :plateau].mean(axis=1) for c in sm], axis=1)
-    c_out = np.stack([c[:, -plateau:].mean(axis=1) for c in sm], axis=1)
-    dc = c_out - c_in
-    denom = np.maximum(np.sum(dc * dc, axis=1), 1e-12)
-    u = sum((sm[i] - c_in[:, i:i + 1]) * dc[:, i:i + 1] for i in range(len(sm))) / denom[:, None]
-    # noise of one point's inner chromaticity from points 2 * smooth + 1 apart (independent samples)
-    gap = 2 * smooth + 1
-    if len(raw_in) > 2 * gap:
-        diff = np.linalg.norm(raw_in - np.roll(raw_in, gap, axis=0), axis=1)
-        sigma = 1.4826 * float(np.median(diff)) / math.sqrt(2.0)
-    else:
-        sigma = 0.0
-    tau = max(0.004, 4.0 * math.sqrt(2.0) * sigma / math.sqrt(gap))
-    return u, np.sqrt(denom) > tau
+def _half_level(profile: np.ndarray, rows: np.ndarray, idx: np.ndarray, half: np.ndarray, stretch: int = 2
+                ) -> np.ndarray:
+    """Sub-sample index where each step (``rows``, peak ``idx``) crosses the mean of its two levels (NaN if none).
 
-
-def _first_crossing(u: np.ndarray, level: float, start: int) -> np.ndarray:
-    """Per row, the sub-sample index where ``u`` first rises through ``level`` at or after ``start`` (NaN if never)."""
-    n, s = u.shape
-    above = u >= level
-    rise = ~above[:, :-1] & above[:, 1:]
-    rise[:, :start] = False
-    j = np.argmax(rise, axis=1)
-    found = rise[np.arange(n), j]
-    u0, u1 = u[np.arange(n), j], u[np.arange(n), np.minimum(j + 1, s - 1)]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.where(u1 != u0, (level - u0) / (u1 - u0), 0.5)
-    return np.where(found, j + frac, np.nan)
-
-
-def _locate_single(profile: np.ndarray, offsets: np.ndarray, r: np.ndarray, lo: np.ndarray, hi: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Half-level crossing of the steps ``rows r, samples lo..hi``: ``(shift px or NaN, contrast)``."""
+    Each level is the profile's extreme on its side of the peak, out to ``half + stretch`` samples:
+    the lowest value on the dark side, the highest on the bright one. Beside a plain step that is the
+    plateau; where a narrow band lies between the step and its neighbour (a hole's wall seen at a
+    grazing angle, dark, between the top face and the table seen through the hole; a shadow between
+    the part and the lit table), it is the band's own level, not the level beyond it, which would move
+    the crossing into the band. The crossing is searched within ``±half`` and nearest to the peak.
+    """
     s = profile.shape[1]
-    step = float(offsets[1] - offsets[0])
-    i0 = np.clip(np.stack([lo - 1, lo, lo + 1]), 0, s - 1)
-    i1 = np.clip(np.stack([hi - 1, hi, hi + 1]), 0, s - 1)
-    level_in = profile[r[None, :], i0].mean(axis=0)
-    level_out = profile[r[None, :], i1].mean(axis=0)
-    d = profile[r] - (0.5 * (level_in + level_out))[:, None]
+    lo = np.clip(idx - half, 0, s - 1)
+    hi = np.clip(idx + half, 0, s - 1)
+    j = np.arange(s)[None, :]
+    sign = np.where(profile[rows, hi] >= profile[rows, lo], 1.0, -1.0)[:, None]
+    signed = profile[rows] * sign
+    before = (j >= (lo - stretch)[:, None]) & (j <= idx[:, None])
+    after = (j >= idx[:, None]) & (j <= (hi + stretch)[:, None])
+    level_lo = np.where(before, signed, np.inf).min(axis=1) * sign[:, 0]
+    level_hi = np.where(after, signed, -np.inf).max(axis=1) * sign[:, 0]
+    d = profile[rows] - 0.5 * (level_lo + level_hi)[:, None]
     cross = np.signbit(d[:, :-1]) != np.signbit(d[:, 1:])
-    j = np.arange(s - 1)[None, :]
-    sc = np.where(cross & (j >= lo[:, None]) & (j < hi[:, None]), np.abs(j + 0.5 - 0.5 * (lo + hi)[:, None]), np.inf)
-    jj = np.argmin(sc, axis=1)
-    k = np.arange(len(r))
-    found = np.isfinite(sc[k, jj])
+    jj_ = j[:, :-1]
+    inside = (jj_ >= lo[:, None]) & (jj_ < hi[:, None])
+    score = np.where(cross & inside, np.abs(jj_ + 0.5 - idx[:, None]), np.inf)
+    jj = np.argmin(score, axis=1)
+    k = np.arange(len(rows))
     d0, d1 = d[k, jj], d[k, jj + 1]
     with np.errstate(divide="ignore", invalid="ignore"):
         frac = np.where(d1 != d0, d0 / (d0 - d1), 0.5)
-    return np.where(found, offsets[0] + (jj + frac) * step, np.nan), level_out - level_in
+    return np.where(np.isfinite(score[k, jj]), jj + frac, np.nan)
 
 
-def _choose_steps(profile: np.ndarray, offsets: np.ndarray, centre: int, min_contrast: float, *,
-                  u: np.ndarray | None = None, informative: np.ndarray | None = None, rel: float = 0.08,
-                  agree_px: float = 1.0, chroma_sigma_px: float = 0.9) -> tuple[np.ndarray, np.ndarray]:
-    """The part's edge on each profile (inside -> outside): ``(shift (N,) px or NaN, contrast (N,))``.
+def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *,
+                colour_profiles: np.ndarray | None = None, min_share: float = 0.15, reach_px: float = 2.5
+                ) -> np.ndarray:
+    """The part's edge on each luminance profile (N, S), inside -> outside: shift (N,) px, NaN where none.
 
-    Several steps can lie on one profile: the part's edge, a cast shadow's edge beyond it, the foot of a
-    visible wall, texture. Each step is located at the crossing of the half-level between its own two ends
-    (a neighbouring step does not pull it). Where the chromaticity tells material from background (``u``:
-    0 = the inner plateau's, 1 = the outer plateau's; a cast shadow keeps the background's chromaticity, a
-    wall the part's), the edge is where ``u`` first passes 0.5: the luminance step nearest to it when one
-    lies within ``agree_px`` (it is located more precisely), else that chromaticity crossing itself (an
-    edge whose luminance barely changes, e.g. a grey part against its own shadow). Elsewhere the edge is
-    the step nearest to ``centre`` (the mask's boundary).
+    Several sharp steps can lie on one profile: the part's edge, a cast shadow's edge beyond it, the foot
+    of a visible wall, a hole's far wall. Each step is located at the half level between the profile
+    ``reach_px`` before and after it, or half-way to the neighbouring steps where they are closer (never
+    under 1 px). With the linear colour profiles (N, S, 3), where the chromaticity tells the material
+    from the background (:func:`_material_axis`), each step's change of chromaticity between those two
+    places is projected on the material -> background axis: the part's edge carries the change (share
+    ~1), a shadow's edge keeps the background's chromaticity and a wall's or a texture's the part's
+    (share ~0). The step with the largest share, if at least ``min_share``, is the edge; where none is,
+    the edge is where the chromaticity itself passes half-way (a part about as bright as its own
+    shadow). Elsewhere (grey on grey) the edge is the step nearest the window's centre (the mask).
     """
     n, s = profile.shape
     step = float(offsets[1] - offsets[0])
-    rows, lo, hi, _ = _step_runs(profile, step, min_contrast, rel)
+    centre = float(np.argmin(np.abs(offsets)))
+    rows, idx, _ = _steps(profile, step, min_contrast)
     shift = np.full(n, np.nan)
-    out_contrast = np.zeros(n)
-    chroma_edge = None
-    if u is not None and informative is not None:
-        plateau = max(2, round(1.0 / step))
-        chroma_edge = np.where(informative, _first_crossing(u, 0.5, plateau), np.nan)
-        # the chromaticity of a blurred edge mixes the two sides' light: u = 0.5 where the part's share of
-        # the area is I_out / (I_in + I_out) (the darker side's share is larger); move the crossing to where
-        # the shares are equal, for a Gaussian blur of ``chroma_sigma_px``
-        from scipy.special import ndtri
-
-        ok_c = np.isfinite(chroma_edge)
-        jc = np.where(ok_c, chroma_edge, 0.0)
-        reach = round(1.0 / step)
-        rr = np.arange(n)
-        i_in = profile[rr, np.clip(np.floor(jc).astype(int) - reach, 0, s - 1)]
-        i_out = profile[rr, np.clip(np.ceil(jc).astype(int) + reach, 0, s - 1)]
-        share = np.clip(i_out / np.maximum(i_in + i_out, 1e-6), 0.05, 0.95)
-        chroma_edge = chroma_edge + chroma_sigma_px * ndtri(share) / step
+    informative = np.zeros(n, bool)
+    if colour_profiles is not None:
+        chroma, c_in, dc, informative = _material_axis(colour_profiles, max(2, round(1.5 / step)), smooth=8)
     if rows.size:
-        r = rows
-        i0 = np.clip(np.stack([lo - 1, lo, lo + 1]), 0, s - 1)
-        i1 = np.clip(np.stack([hi - 1, hi, hi + 1]), 0, s - 1)
-        level_in = profile[r[None, :], i0].mean(axis=0)
-        level_out = profile[r[None, :], i1].mean(axis=0)
-        mid = 0.5 * (level_in + level_out)
-        # the half-level crossing inside each step's span, nearest the span's middle (one row per step)
-        d = profile[r] - mid[:, None]
-        cross = np.signbit(d[:, :-1]) != np.signbit(d[:, 1:])
-        j = np.arange(s - 1)[None, :]
-        centre_run = 0.5 * (lo + hi)[:, None]
-        sc = np.where(cross & (j >= lo[:, None]) & (j < hi[:, None]), np.abs(j + 0.5 - centre_run), np.inf)
-        jj = np.argmin(sc, axis=1)
-        k = np.arange(len(r))
-        found = np.isfinite(sc[k, jj])
-        d0, d1 = d[k, jj], d[k, jj + 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            frac = np.where(d1 != d0, d0 / (d0 - d1), 0.5)
-        pos = np.where(found, jj + frac, np.nan)  # sample index of each step's edge
-        dist = np.abs(pos - centre)
-        if chroma_edge is not None:
-            ce = chroma_edge[r]
-            dc = np.abs(pos - ce) * step
-            use_c = np.isfinite(ce)
-            score = np.where(use_c, np.where(dc <= agree_px, dc, np.inf), dist)
-        else:
-            score = dist
-        score = np.where(np.isfinite(pos), score, np.inf)
-        best = np.full(n, np.inf)
-        np.minimum.at(best, r, score)
-        pick = np.flatnonzero(np.isfinite(score) & (score == best[r]))
-        _, first = np.unique(r[pick], return_index=True)
+        # half-way to the neighbouring steps of the same row (rows ascending, indices ascending within one)
+        before = np.where((np.arange(len(rows)) > 0) & (np.roll(rows, 1) == rows), idx - np.roll(idx, 1), s)
+        after = np.where((np.arange(len(rows)) < len(rows) - 1) & (np.roll(rows, -1) == rows),
+                         np.roll(idx, -1) - idx, s)
+        half = np.clip(np.minimum(before, after) // 2, round(1.0 / step), round(reach_px / step))
+        score = -np.abs(idx - centre)  # grey on grey: the step nearest the mask's boundary
+        if colour_profiles is not None:
+            # chromaticity in the middle of the flat stretches either side (JPEG blurs and blocks it)
+            lo = np.clip(idx - np.minimum(before // 2, round(reach_px / step)), 0, s - 1)
+            hi = np.clip(idx + np.minimum(after // 2, round(reach_px / step)), 0, s - 1)
+            change = chroma[rows, hi] - chroma[rows, lo]
+            share = np.einsum("kc,kc->k", change, dc[rows]) / np.maximum(np.sum(dc[rows] ** 2, axis=1), 1e-12)
+            use = informative[rows]
+            score = np.where(use, np.where(share >= min_share, share, -np.inf), score)
+        best = np.full(n, -np.inf)
+        np.maximum.at(best, rows, score)
+        pick = np.flatnonzero(np.isfinite(score) & (score == best[rows]))
+        _, first = np.unique(rows[pick], return_index=True)
         pick = pick[first]
-        shift[r[pick]] = offsets[0] + pos[pick] * step
-        out_contrast[r[pick]] = (level_out - level_in)[pick]
-    if chroma_edge is not None:
-        # no luminance step agrees with the chromaticity: keep the chromaticity's edge only where it lies
-        # well inside the one step seen (a part barely darker or lighter than its own shadow) or where
-        # several steps compete; a single step 1 px from a noisy chromaticity crossing is the edge
-        steps_in_row = np.bincount(rows, minlength=n) if rows.size else np.zeros(n, int)
-        if rows.size:
-            only = np.flatnonzero(np.isnan(shift) & (steps_in_row == 1))
-            k1 = np.searchsorted(rows, only)
-            inner_gap = (lo[k1] - chroma_edge[only]) * step
-            lone = only[~(inner_gap >= 1.0)]
-            if lone.size:
-                kk = np.searchsorted(rows, lone)
-                shift[lone], out_contrast[lone] = _locate_single(profile, offsets, rows[kk], lo[kk], hi[kk])
-        left = np.isnan(shift) & np.isfinite(chroma_edge)
-        shift[left] = offsets[0] + chroma_edge[left] * step
-        out_contrast[left] = (profile[left, -1] - profile[left, 0])
-    return shift, out_contrast
+        pos = _half_level(profile, rows[pick], idx[pick], half[pick], stretch=max(1, round(0.5 / step)))
+        shift[rows[pick]] = offsets[0] + pos * step
+    if colour_profiles is not None:
+        left = np.flatnonzero(np.isnan(shift) & informative)
+        if left.size:
+            u = np.einsum("nsc,nc->ns", chroma[left] - c_in[left, None, :], dc[left])
+            u /= np.maximum(np.sum(dc[left] ** 2, axis=1), 1e-12)[:, None]
+            shift[left] = offsets[0] + _nearest_crossing(u, 0.5, np.full(left.size, centre)) * step
+    return shift
 
 
 def _consistent(shift: np.ndarray, ok: np.ndarray, half: int = 4, tol_px: float = 0.6) -> np.ndarray:
@@ -356,11 +329,34 @@ def _consistent(shift: np.ndarray, ok: np.ndarray, half: int = 4, tol_px: float 
     return ok & enough & (np.abs(shift - np.nan_to_num(med)) <= tol_px)
 
 
+def _oriented_ring(contour_px: np.ndarray, spacing_px: float, smooth_px: float, inside_mask: np.ndarray | None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """A pixel contour smoothed (Gaussian ``smooth_px``), resampled at ``spacing_px`` and moved half a pixel
+    outwards onto the region's edge: ``(points (M, 2), outward unit normals (M, 2))``."""
+    c = np.asarray(contour_px, dtype=np.float64).reshape(-1, 2)
+    sm = _smooth_closed(c, smooth_px)
+    pts = _resample_closed(sm, spacing_px)
+    pts = _smooth_closed(pts, 1.0)
+    nrm = _normals(pts)
+    if inside_mask is not None:
+        h, w = inside_mask.shape
+        probe = np.rint(pts + 1.5 * nrm).astype(np.int64)
+        probe[:, 0] = np.clip(probe[:, 0], 0, w - 1)
+        probe[:, 1] = np.clip(probe[:, 1], 0, h - 1)
+        if inside_mask[probe[:, 1], probe[:, 0]].mean() > 0.5:
+            nrm = -nrm
+    elif np.mean(np.sum((pts - pts.mean(axis=0)) * nrm, axis=1)) < 0:
+        nrm = -nrm
+    return pts + 0.5 * nrm, nrm  # boundary pixel centres lie half a pixel inside the region's edge
+
+
 def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brighter: bool | None = None,
                 search_px: float = 4.0, min_contrast: float = 0.01, spacing_px: float = 1.0,
-                inside_mask: np.ndarray | None = None, multi_step: bool = False,
-                chroma: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Move a closed pixel contour onto the image edge.
+                inside_mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Move a closed pixel contour onto the one edge it follows (a sticker, a printed shape).
+
+    The edge is the half-level crossing between the two ends of each profile (see the module notes),
+    located twice; :func:`refine_outline` is the variant for a part's outline, with shadows and walls.
 
     Parameters
     ----------
@@ -369,19 +365,13 @@ def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brigh
     contour_px : (N, 2) float64
         Boundary pixel centres of the region, in order (``cv2.findContours`` output), any orientation.
     outward_is_brighter : bool, optional
-        Unused constraint kept for callers that know the polarity; None accepts either.
+        Keep only the points whose edge has this polarity; None accepts either.
     search_px : float
         Half-length of the profile along each normal.
     min_contrast : float
         Smallest linear step between the plateaus that counts as an edge.
     inside_mask : (H, W) bool, optional
         The region: used to orient the normals outwards (else the centroid rule for convex rings).
-    multi_step : bool
-        A part's outline: the profile may hold several steps (a cast shadow beyond the edge, a visible wall,
-        texture). The search reaches twice as far inwards and the edge is chosen among the steps by
-        :func:`_choose_steps` (with ``chroma``) instead of the half-level between the window's two ends.
-    chroma : (H, W, C) float32, optional
-        Chromaticity channels (e.g. linear ``b / sum`` and ``r / sum``) used by ``multi_step``.
 
     Returns
     -------
@@ -392,43 +382,13 @@ def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brigh
     ok : (M,) bool
         The edge was found with enough contrast inside the window.
     """
-    c = np.asarray(contour_px, dtype=np.float64).reshape(-1, 2)
-    sm = _smooth_closed(c, 1.5)
-    pts = _resample_closed(sm, spacing_px)
-    pts = _smooth_closed(pts, 1.0)
-    nrm = _normals(pts)
-    # orient outwards
-    if inside_mask is not None:
-        h, w = inside_mask.shape
-        probe = np.rint(pts + 1.5 * nrm).astype(np.int64)
-        probe[:, 0] = np.clip(probe[:, 0], 0, w - 1)
-        probe[:, 1] = np.clip(probe[:, 1], 0, h - 1)
-        if inside_mask[probe[:, 1], probe[:, 0]].mean() > 0.5:
-            nrm = -nrm
-    else:
-        if np.mean(np.sum((pts - pts.mean(axis=0)) * nrm, axis=1)) < 0:
-            nrm = -nrm
-    pts = pts + 0.5 * nrm  # boundary pixel centres lie half a pixel inside the region's edge
+    pts, nrm = _oriented_ring(contour_px, spacing_px, 1.5, inside_mask)
     step = 0.25
     plateau = max(2, round(1.0 / step))
-    if multi_step:
-        offsets = np.arange(-2.0 * search_px, search_px + step / 2, step)
-        centre = int(np.argmin(np.abs(offsets)))
-        u = informative = None
-        if chroma is not None:
-            u, informative = _chroma_score([_profiles(np.ascontiguousarray(chroma[..., i]), pts, nrm, offsets)
-                                            for i in range(chroma.shape[2])], plateau)
-        shift, _ = _choose_steps(_profiles(channel, pts, nrm, offsets), offsets, centre, min_contrast, u=u,
-                                 informative=informative)
-        ok = np.isfinite(shift) & (shift > offsets[0] + 1.0) & (shift < offsets[-1] - 1.0)
-        ok &= _consistent(shift, ok)
-    else:
-        offsets = np.arange(-search_px, search_px + step / 2, step)
-        shift, _contrast, _ = _crossings(_profiles(channel, pts, nrm, offsets), offsets, plateau, min_contrast)
-        ok = np.isfinite(shift) & (np.abs(np.nan_to_num(shift)) < search_px - 1.0)
+    offsets = np.arange(-search_px, search_px + step / 2, step)
+    shift, _contrast, _ = _crossings(_profiles(channel, pts, nrm, offsets), offsets, plateau, min_contrast)
+    ok = np.isfinite(shift) & (np.abs(np.nan_to_num(shift)) < search_px - 1.0)
     pts = pts + np.where(ok, shift, 0.0)[:, None] * nrm
-    if multi_step:  # one pass: a second one without the chromaticity could move to another step
-        return pts, nrm, ok
     # second pass, centred on the first estimate, shorter window
     fine = min(search_px, 3.0)
     offsets2 = np.arange(-fine, fine + step / 2, step)
@@ -438,6 +398,53 @@ def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brigh
     if outward_is_brighter is not None:
         ok2 &= (contrast2 > 0) == outward_is_brighter
     return pts, nrm, ok2
+
+
+def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: np.ndarray | None = None,
+                   search_px: float = 6.0, min_contrast: float = 0.01, smooth_px: float = 1.5,
+                   spacing_px: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Move a part's (or a hole's) mask boundary onto the part's own edge, past shadows and walls.
+
+    Each normal is sampled over ``±search_px`` (the mask's error) on the linear colour channels; the
+    edge is chosen among the luminance profile's sharp steps by their change of chromaticity
+    (:func:`_part_edges`).
+
+    Parameters
+    ----------
+    linear : (H, W, 3) or (H, W) float32
+        Linear BGR (:func:`linear_channels`); a grey image gives the step nearest the mask.
+    contour_px : (N, 2) float64
+        Boundary pixel centres of the mask's region (``cv2.findContours``), any orientation.
+    inside_mask : (H, W) bool, optional
+        The material's mask (orients the normals away from the material).
+    search_px, min_contrast
+        Half-length of the profiles (px); smallest linear step that counts.
+    smooth_px : float
+        Gaussian smoothing (px along the contour) of the mask's boundary before its normals are taken:
+        about the size of the mask's pixels when it was computed on a reduced image.
+
+    Returns
+    -------
+    points : (M, 2) float64
+        Edge points (px), ~``spacing_px`` apart.
+    normals : (M, 2) float64
+        Outward unit normals (away from the material).
+    ok : (M,) bool
+        A part's edge was found inside the window and agrees with its ring neighbours.
+    """
+    pts, nrm = _oriented_ring(contour_px, spacing_px, smooth_px, inside_mask)
+    step = 0.25
+    offsets = np.arange(-search_px, search_px + step / 2, step)
+    if linear.ndim == 3:
+        colour = np.stack([_profiles(np.ascontiguousarray(linear[..., i]), pts, nrm, offsets) for i in range(3)],
+                          axis=2)
+        gray = colour @ np.array([0.0722, 0.7152, 0.2126])
+        shift = _part_edges(gray, offsets, min_contrast, colour_profiles=colour)
+    else:
+        shift = _part_edges(_profiles(linear, pts, nrm, offsets), offsets, min_contrast)
+    ok = np.isfinite(shift) & (shift > offsets[0] + 1.0) & (shift < offsets[-1] - 1.0)
+    ok &= _consistent(shift, ok)
+    return pts + np.where(ok, shift, 0.0)[:, None] * nrm, nrm, ok
 
 
 def edge_points_along(channel: np.ndarray, points: np.ndarray, normals: np.ndarray, *, search_px: float = 3.0,
@@ -495,18 +502,16 @@ def trace_regions(mask: np.ndarray, *, min_hole_px: int = 30) -> list[tuple[np.n
     return out
 
 
-def subpixel_rings(channel: np.ndarray, region_mask: np.ndarray, outer: np.ndarray, holes: list[np.ndarray], *,
-                   search_px: float = 4.0, min_contrast: float = 0.01, chroma: np.ndarray | None = None,
-                   multi_step: bool = True) -> tuple[Ring, list[Ring]]:
-    """Refine one region's outer contour and its holes (outward = away from the material).
-
-    ``multi_step`` (default) chooses the part's own edge among several steps on a profile (see
-    :func:`refine_ring`); ``chroma`` (:func:`chromaticity`) lets it tell a cast shadow from the part.
-    """
+def subpixel_rings(linear: np.ndarray, region_mask: np.ndarray, outer: np.ndarray, holes: list[np.ndarray], *,
+                   search_px: float = 6.0, min_contrast: float = 0.01, smooth_px: float = 1.5
+                   ) -> tuple[Ring, list[Ring]]:
+    """Refine one region's outer contour and its holes (outward = away from the material) with
+    :func:`refine_outline` on the linear image (H, W, 3); only the points where the part's edge was
+    found are kept."""
 
     def one(contour: np.ndarray, is_hole: bool) -> Ring:
-        pts, nrm, ok = refine_ring(channel, contour, search_px=search_px, min_contrast=min_contrast,
-                                   inside_mask=region_mask, multi_step=multi_step, chroma=chroma)
+        pts, nrm, ok = refine_outline(linear, contour, inside_mask=region_mask, search_px=search_px,
+                                      min_contrast=min_contrast, smooth_px=smooth_px)
         return Ring(pts[ok], nrm[ok], is_hole)
 
     return one(outer, False), [one(h, True) for h in holes]

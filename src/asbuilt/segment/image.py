@@ -2,9 +2,11 @@
 
 No rectangle is drawn by hand. The seed is built from what is known to be background: a band along
 the image border (parts must not touch it), the reference (markers, sticker, board) and, on a mat,
-everything outside the markers. The colours of the background region give a robust model (k-means
-centres in Lab); pixels far from every centre are "probably part", the rest "probably background",
-and ``cv2.grabCut`` refines that labelling with its colour models and graph cut. GrabCut runs on a
+everything outside the markers. Everything works on the log-chromaticity (``log(B/G)``, ``log(R/G)``
+in linear light), which a cast shadow or an uneven light leaves unchanged: the part's own shadow is
+table, not part. The chromaticities of the background region give a robust model (k-means centres);
+pixels far from every centre are "probably part", the rest "probably background", and ``cv2.grabCut``
+refines that labelling with its colour models and graph cut on the chromaticity. GrabCut runs on a
 reduced copy (about 0.5 MP) for speed: the outline is located afterwards to a fraction of a pixel at
 full resolution (:mod:`asbuilt.profile.outline`), so the mask only has to be right to a few pixels.
 
@@ -97,11 +99,85 @@ def _polygon_mask(shape: tuple[int, int], polygons: tuple[np.ndarray, ...] | lis
     return out.astype(bool)
 
 
+def _seed(shape: tuple[int, int], full: tuple[int, int], exclude_px: tuple[np.ndarray, ...] | list[np.ndarray],
+          region_px: np.ndarray | None, roi: tuple[int, int, int, int] | None
+          ) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(sure_bg (h, w) bool, excluded (h, w) bool, band px)`` on the reduced image of ``shape`` (h, w)."""
+    import cv2
+
+    sh, sw = shape
+    h, w = full
+    sx, sy = sw / w, sh / h
+    s = 0.5 * (sx + sy)
+    band = max(2, int(0.01 * max(sh, sw)))
+    sure_bg = np.zeros((sh, sw), bool)
+    sure_bg[:band] = sure_bg[-band:] = True
+    sure_bg[:, :band] = sure_bg[:, -band:] = True
+    excluded = _polygon_mask((sh, sw), list(exclude_px), s)
+    sure_bg |= excluded
+    if region_px is not None:
+        inside = _polygon_mask((sh, sw), [region_px], s)
+        inside = cv2.erode(inside.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        sure_bg |= ~inside
+    if roi is not None:
+        x, y, rw, rh = roi
+        if rw <= 0 or rh <= 0 or x >= w or y >= h or x + rw <= 0 or y + rh <= 0:
+            from asbuilt.errors import InputError
+
+            raise InputError(f"--roi {x},{y},{rw},{rh} lies outside the {w} x {h} photo")
+        keep = np.zeros((sh, sw), bool)
+        keep[max(0, int(y * sy)):math.ceil((y + rh) * sy), max(0, int(x * sx)):math.ceil((x + rw) * sx)] = True
+        sure_bg |= ~keep
+    return sure_bg, excluded, band
+
+
+def _background_chroma(chroma: np.ndarray, ring: np.ndarray, band: int, rng: int, *, min_share: float = 0.1
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Background colours from the pixels ``ring`` (h, w) bool: ``(centres (K, C), spread (K,))``.
+
+    k-means (up to 6 centres) on the log-chromaticity (h, w, 2) (or another colour image (h, w, C));
+    clusters holding under ``min_share`` of the samples are dropped (a part reaching into the border
+    band) unless they run along two sides of the image's border ``band`` px wide (a table's far edge).
+    ``spread`` is each cluster's robust radius (median distance x 1.4826 x 1.18: the sigma of a 2-D
+    Gaussian), at least 0.004 (quantisation).
+    """
+    import cv2
+
+    sh, sw = ring.shape
+    ys, xs = np.nonzero(ring)
+    if len(ys) > 20000:
+        pick = np.random.default_rng(rng).choice(len(ys), 20000, replace=False)
+        ys, xs = ys[pick], xs[pick]
+    samples = np.ascontiguousarray(chroma[ys, xs], dtype=np.float32)
+    k = int(min(6, max(1, len(samples) // 50)))
+    cv2.setRNGSeed(int(rng))
+    _, labels_k, centres = cv2.kmeans(samples, k, None, (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 20, 1e-4),
+                                      2, cv2.KMEANS_PP_CENTERS)
+    labels_k = labels_k.ravel()
+    share = np.bincount(labels_k, minlength=k) / len(samples)
+    sides = np.stack([ys < band, ys >= sh - band, xs < band, xs >= sw - band])
+    on_sides = np.array([[(sides[j] & (labels_k == c)).sum() >= max(5, 0.02 * sides[j].sum())
+                          for j in range(4)] for c in range(k)]).sum(axis=1)
+    keep = (share >= min_share) | ((on_sides >= 2) & (band > 0))
+    if not keep.any():
+        keep[:] = True
+    spread = np.array([1.4826 * 1.18 * float(np.median(np.linalg.norm(samples[labels_k == c] - centres[c], axis=1)))
+                       if np.any(labels_k == c) else 0.0 for c in range(k)])
+    return centres[keep].astype(np.float64), np.maximum(spread[keep], 0.004)
+
+
 def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | list[np.ndarray] = (),
                   region_px: np.ndarray | None = None, roi: tuple[int, int, int, int] | None = None,
                   keep_inside: tuple[np.ndarray, ...] | list[np.ndarray] = (), min_area_frac: float = 2e-4,
                   work_pixels: int = 500_000, iterations: int = 4, rng: int = 0) -> list[PartMask]:
     """Masks of the parts in a BGR photo, largest first.
+
+    The segmentation works on the shadow-invariant log-chromaticity
+    (:func:`asbuilt.profile.outline.log_chromaticity`, blurred 1.5 px on the reduced image):
+    a cast shadow or a light fading across the table keeps the background's chromaticity, so it stays
+    background. Pixels whose chromaticity lies far (> 6 spreads, at least 0.025) from every background
+    colour are "probably part"; GrabCut refines the labelling on an image of the chromaticity (its colour
+    models and graph cut).
 
     Parameters
     ----------
@@ -133,58 +209,37 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     small = cv2.resize(image, (max(8, round(w * scale)), max(8, round(h * scale))), interpolation=cv2.INTER_AREA) \
         if scale < 1.0 else image.copy()
     sh, sw = small.shape[:2]
-    sx, sy = sw / w, sh / h
-    s = 0.5 * (sx + sy)
-    band = max(2, int(0.01 * max(sh, sw)))
-    sure_bg = np.zeros((sh, sw), bool)
-    sure_bg[:band] = sure_bg[-band:] = True
-    sure_bg[:, :band] = sure_bg[:, -band:] = True
-    excluded = _polygon_mask((sh, sw), list(exclude_px), s)
-    sure_bg |= excluded
-    if region_px is not None:
-        inside = _polygon_mask((sh, sw), [region_px], s)
-        inside = cv2.erode(inside.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-        sure_bg |= ~inside
-    if roi is not None:
-        x, y, rw, rh = roi
-        if rw <= 0 or rh <= 0 or x >= w or y >= h or x + rw <= 0 or y + rh <= 0:
-            from asbuilt.errors import InputError
-
-            raise InputError(f"--roi {x},{y},{rw},{rh} lies outside the {w} x {h} photo")
-        keep = np.zeros((sh, sw), bool)
-        keep[max(0, int(y * sy)):math.ceil((y + rh) * sy), max(0, int(x * sx)):math.ceil((x + rw) * sx)] = True
-        sure_bg |= ~keep
-    lab = cv2.cvtColor(cv2.GaussianBlur(small, (3, 3), 0), cv2.COLOR_BGR2Lab).astype(np.float32)
+    s = 0.5 * (sw / w + sh / h)
+    sure_bg, excluded, band = _seed((sh, sw), (h, w), exclude_px, region_px, roi)
     candidates = ~sure_bg
     if candidates.sum() < 16:
         raise SegmentationError("no image area is left to look for a part in", hint="check --roi and the reference")
+    from asbuilt.profile.outline import log_chromaticity
+
+    chroma = log_chromaticity(small, blur_sigma_px=1.5) if small.ndim == 3 else None
+    if chroma is None:
+        raise SegmentationError("the part segmentation needs a colour photo", hint="use a colour image")
     # background model: the background region next to the candidate area (the mat's paper, the table)
     ring = cv2.dilate(candidates.astype(np.uint8), np.ones((31, 31), np.uint8)).astype(bool) & sure_bg & ~excluded
     if ring.sum() < 50:
         ring = sure_bg & ~excluded
-    ys, xs = np.nonzero(ring)
-    if len(ys) > 20000:
-        pick = np.random.default_rng(rng).choice(len(ys), 20000, replace=False)
-        ys, xs = ys[pick], xs[pick]
-    samples = lab[ys, xs]
-    k = int(min(6, max(1, len(samples) // 50)))
-    cv2.setRNGSeed(int(rng))
-    _, labels_k, centres = cv2.kmeans(samples, k, None, (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 20, 0.5),
-                                      2, cv2.KMEANS_PP_CENTERS)
-    share = np.bincount(labels_k.ravel(), minlength=k) / len(samples)
-    # small clusters are parts reaching into the border band, not background, unless they run along two
-    # sides of the image (a table's far edge or a horizon seen from the side of the part)
-    sides = np.stack([ys < band, ys >= sh - band, xs < band, xs >= sw - band])
-    on_sides = np.array([[(sides[j] & (labels_k.ravel() == c)).sum() >= max(5, 0.02 * sides[j].sum())
-                          for j in range(4)] for c in range(k)]).sum(axis=1)
-    keep = (share >= 0.1) | (on_sides >= 2)
-    if keep.any():
-        samples = samples[keep[labels_k.ravel()]]
-        centres = centres[keep]
-    dist = np.min(np.linalg.norm(lab[..., None, :] - centres[None, None, :, :], axis=-1), axis=-1)
-    bg_dist = np.min(np.linalg.norm(samples[:, None, :] - centres[None, :, :], axis=-1), axis=-1)
-    threshold = max(12.0, float(np.quantile(bg_dist, 0.99)) * 1.5)
-    probable_fg = candidates & (dist > threshold)
+    centres, spread = _background_chroma(chroma, ring, band, rng)
+    # the paper around the markers (their quiet zone, reaching into the region) is background too
+    markers = [p for p in exclude_px if not any(p is q for q in keep_inside)]
+    if markers:
+        marked = _polygon_mask((sh, sw), markers, s)
+        margin = cv2.dilate(marked.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool) & ~marked
+        if margin.sum() >= 50:
+            more, more_spread = _background_chroma(chroma, margin, 0, rng, min_share=0.2)
+            centres, spread = np.vstack([centres, more]), np.concatenate([spread, more_spread])
+    dist = np.min(np.linalg.norm(chroma[..., None, :] - centres[None, None], axis=-1) / spread, axis=-1)
+    probable_fg = candidates & (dist > 6.0) & (np.min(np.linalg.norm(chroma[..., None, :] - centres[None, None],
+                                                                     axis=-1), axis=-1) > 0.025)
+    lab_fg = _lab_candidates(small, candidates, ring, band, rng)
+    # a part of the background's own chromaticity (grey on white): only colour and brightness tell it apart
+    by_colour = bool(probable_fg.sum() >= 0.25 * (probable_fg | lab_fg).sum())
+    if not by_colour:
+        probable_fg = lab_fg
     if probable_fg.sum() < max(16, min_area_frac * sh * sw):
         raise SegmentationError("no part stands out from the background",
                                 hint="use a plain background that contrasts with the part, or give --roi x,y,w,h")
@@ -195,11 +250,18 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     gc[sure_bg] = cv2.GC_BGD
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     cv2.setRNGSeed(int(rng))
-    cv2.grabCut(small, gc, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)  # type: ignore[call-overload]
+    cv2.grabCut(_grabcut_image(chroma, excluded, ring) if by_colour else small, gc, None, bgd, fgd,  # type: ignore[call-overload]
+                iterations, cv2.GC_INIT_WITH_MASK)
     fg = ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)).astype(np.uint8)
+    if by_colour:
+        # what GrabCut smoothed over but has the background's very chromaticity is the table seen through
+        # a hole (lit or in the hole's shadow): open it again
+        seen_through = cv2.morphologyEx((dist < 3.0).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        fg[seen_through.astype(bool)] = 0
     fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    full = cv2.resize(fg, (w, h), interpolation=cv2.INTER_LINEAR) > 0 if scale < 1.0 else fg.astype(bool)
+    full = cv2.resize(fg.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) >= 0.5 if scale < 1.0 \
+        else fg.astype(bool)
     if keep_inside:
         full |= _filled_inside(full, keep_inside)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(full.astype(np.uint8), connectivity=8)
@@ -226,6 +288,35 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
                                 hint="use a background that contrasts with the part, or give --roi x,y,w,h")
     parts.sort(key=lambda p: -p.area_px)
     return parts
+
+
+def _lab_candidates(small: np.ndarray, candidates: np.ndarray, ring: np.ndarray, band: int, rng: int
+                    ) -> np.ndarray:
+    """Probably part (h, w) bool by colour *and* brightness: pixels further from every background centre
+    in Lab (:func:`_background_chroma` on the Lab image) than 1.5 x the 99th percentile of the background
+    pixels' own distances (at least 12). Shadows count as part here: used where chromaticity cannot tell."""
+    import cv2
+
+    lab = cv2.cvtColor(cv2.GaussianBlur(small, (3, 3), 0), cv2.COLOR_BGR2Lab).astype(np.float32)
+    centres, _ = _background_chroma(lab, ring, band, rng)
+    dist = np.min(np.linalg.norm(lab[..., None, :] - centres[None, None], axis=-1), axis=-1)
+    threshold = max(12.0, float(np.quantile(dist[ring], 0.99)) * 1.5)
+    return candidates & (dist > threshold)
+
+
+_CHROMA_UNITS = 300.0  # GrabCut image levels per unit of log-chromaticity (background noise ~2 levels)
+
+
+def _grabcut_image(chroma: np.ndarray, excluded: np.ndarray, ring: np.ndarray) -> np.ndarray:
+    """(h, w, 3) uint8 for ``cv2.grabCut``: the log-chromaticity (h, w, 2) scaled about the background's
+    median in the first two channels, the third constant (no luminance at all: GrabCut's colour models
+    are tight enough that a shadow's few levels of luminance would make it foreground); the excluded
+    areas (markers) painted with the median so that their ink does not enter the colour models."""
+    ref = np.median(chroma[ring], axis=0)
+    out = np.full((*chroma.shape[:2], 3), 128.0, np.float32)
+    out[..., :2] += (chroma - ref) * _CHROMA_UNITS
+    out[excluded] = 128.0
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
 def _filled_inside(mask: np.ndarray, polygons: tuple[np.ndarray, ...] | list[np.ndarray]) -> np.ndarray:
