@@ -110,6 +110,7 @@ def test_decoding_does_not_depend_on_the_row_bands(rig, monkeypatch: pytest.Monk
 
     seq = make_patterns("graycode+phase", 256, 160, phase_steps=4, phase_periods_px=(16.0, 13.0))
     capture, _ = _capture(rig, seq)
+    monkeypatch.setattr(decode_module, "_BAND_ROWS", 10_000)
     whole = decode_capture(capture, workers=1)
     monkeypatch.setattr(decode_module, "_BAND_ROWS", 7)  # 240 rows: 35 bands, the last one short
     banded = decode_capture(capture, workers=3)

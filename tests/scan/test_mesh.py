@@ -74,6 +74,7 @@ def test_bands_of_rows_mesh_every_block_once(rng: np.random.Generator, monkeypat
     p = _plane(75, 40)
     p[rng.random((75, 40)) < 0.2] = np.nan
     valid = np.isfinite(p).all(axis=2)
+    monkeypatch.setattr(mesh_module, "_BAND_ROWS", 10_000)
     whole, index = grid_mesh(p, workers=1)
     monkeypatch.setattr(mesh_module, "_BAND_ROWS", 8)  # 74 block rows: 10 bands, the last one short
     banded, index2 = grid_mesh(p, workers=3)

@@ -13,6 +13,7 @@ from asbuilt.scan.structured_light.patterns import make_patterns
 from asbuilt.scan.structured_light.triangulate import (
     ProCamCalibration,
     grid_outlier_mask,
+    incidence_cosines,
     normalize_fast,
     triangulate,
 )
@@ -124,6 +125,16 @@ def test_chunks_and_threads_do_not_change_the_points(rigs, monkeypatch: pytest.M
     chunked = triangulate(decoded, calib, workers=3)
     for name in ("points_mm", "valid", "ray_gap_mm", "angle_rad"):
         np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name), err_msg=name)
+    # the neighbourhood filters in bands of rows (one row of overlap): the same as in one piece
+    monkeypatch.setattr(triangulate_module, "_BAND_ROWS", 10_000)
+    keep = grid_outlier_mask(whole.points_mm, whole.valid, focal_px=calib.camera.K[0, 0], workers=1)
+    cosines = incidence_cosines(whole.points_mm, calib, workers=1)
+    monkeypatch.setattr(triangulate_module, "_BAND_ROWS", 7)  # 120 rows: 18 bands, the last one short
+    np.testing.assert_array_equal(grid_outlier_mask(whole.points_mm, whole.valid, focal_px=calib.camera.K[0, 0],
+                                                    workers=3), keep)
+    for banded, single in zip(incidence_cosines(whole.points_mm, calib, workers=3), cosines, strict=True):
+        np.testing.assert_array_equal(banded, single)
+    assert np.isnan(cosines[0][[0, -1]]).all() and np.isnan(cosines[0][:, [0, -1]]).all()
     pixels = np.random.default_rng(0).uniform(0, 160, size=(250_000, 2))
     np.testing.assert_array_equal(normalize_fast(calib.camera, pixels, workers=3),
                                   normalize_fast(calib.camera, pixels, workers=1))

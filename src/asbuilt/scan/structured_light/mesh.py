@@ -70,7 +70,6 @@ def grid_mesh(points_mm: np.ndarray, valid: np.ndarray | None = None, *, focal_p
     if h < 2 or w < 2 or flat.size < 3:
         raise ReconstructionError("grid_mesh: fewer than three neighbouring points, nothing to mesh")
     limit_factor = None if focal_px is None else max_edge_factor / float(focal_px)
-
     vertex_of = index.astype(np.int32)  # faces are assembled in int32 (half the memory), Mesh keeps int64
 
     def band(top: int) -> list[np.ndarray]:

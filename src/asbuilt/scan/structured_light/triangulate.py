@@ -18,6 +18,7 @@ triangulated.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
@@ -43,6 +44,7 @@ __all__ = [
 CALIBRATION_SCHEMA = "asbuilt.sl.calibration/1"
 _POINTS_PER_THREAD = 100_000  # below this a thread of its own for undistortion does not pay
 _CHUNK = 1 << 15  # pixels triangulated at a time: ~20 float64 temporaries of 256 kB stay in the L2 cache
+_BAND_ROWS = 32  # camera rows filtered at a time
 
 
 @dataclass(frozen=True, slots=True)
@@ -286,7 +288,7 @@ def _triangulate_chunk(pixels: np.ndarray, xp: np.ndarray, yp: np.ndarray, calib
 
 
 def grid_outlier_mask(points_mm: np.ndarray, valid: np.ndarray, *, focal_px: float, max_edge_factor: float = 6.0,
-                      min_neighbors: int = 4) -> np.ndarray:
+                      min_neighbors: int = 4, workers: int | None = None) -> np.ndarray:
     """(H, W) bool: valid grid points with at least ``min_neighbors`` of their 8 neighbours close by.
 
     "Close" is within ``max_edge_factor`` pixel footprints (``z / focal_px``, ``z`` the point's own
@@ -301,13 +303,29 @@ def grid_outlier_mask(points_mm: np.ndarray, valid: np.ndarray, *, focal_px: flo
     valid : (H, W) bool
     focal_px : float
         Camera focal length, px.
+    workers : int, optional
+        Threads filtering bands of rows (default: one per CPU).
     """
     P = np.asarray(points_mm, dtype=np.float64)
-    ok = np.asarray(valid, dtype=bool) & np.isfinite(P).all(axis=2)
+    valid = np.asarray(valid, dtype=bool)
+    limit_factor = max_edge_factor / float(focal_px)
+    keep = np.empty(valid.shape, dtype=bool)
+
+    def band(top: int, bottom: int, lo: int, hi: int) -> None:
+        ok = valid[lo:hi] & np.isfinite(P[lo:hi]).all(axis=2)
+        count = _close_neighbours(P[lo:hi], ok, limit_factor)
+        keep[top:bottom] = (ok & (count >= min_neighbors))[top - lo:bottom - lo]
+
+    _map_bands(valid.shape[0], band, workers)
+    return keep
+
+
+def _close_neighbours(P: np.ndarray, ok: np.ndarray, limit_factor: float) -> np.ndarray:
+    """(h, w) int8: neighbours of each point ``P`` (h, w, 3) mm closer than ``limit_factor`` times its depth."""
     h, w = ok.shape
     # contiguous coordinate planes, NaN where no point (a NaN distance is never close)
     planes = [np.where(ok, P[..., k], np.nan) for k in range(3)]
-    limit_sq = np.square(max_edge_factor * planes[2] / float(focal_px))
+    limit_sq = np.square(limit_factor * planes[2])
     count = np.zeros((h, w), dtype=np.int8)
     # each neighbour pair once: right, down, down-right, down-left; the distance counts for both ends
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
@@ -320,7 +338,19 @@ def grid_outlier_mask(points_mm: np.ndarray, valid: np.ndarray, *, focal_px: flo
             d_sq += d
         count[a] += d_sq <= limit_sq[a]
         count[b] += d_sq <= limit_sq[b]
-    return ok & (count >= min_neighbors)
+    return count
+
+
+def _map_bands(h: int, fn: Callable[[int, int, int, int], None], workers: int | None) -> None:
+    """Call ``fn(top, bottom, lo, hi)`` on a thread pool for bands ``top:bottom`` of ``_BAND_ROWS`` of ``h``
+    rows, ``lo:hi`` being the band with one more row on each side where the image has one."""
+    def call(top: int) -> None:
+        bottom = min(top + _BAND_ROWS, h)
+        fn(top, bottom, max(top - 1, 0), min(bottom + 1, h))
+
+    # small bands: temporaries stay in the CPU cache and below numpy's 4 MB huge-page threshold
+    with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        list(pool.map(call, range(0, h, _BAND_ROWS)))
 
 
 def triangulate_pairs(camera_px: np.ndarray, projector_px: np.ndarray,
@@ -349,14 +379,16 @@ def triangulate_pairs(camera_px: np.ndarray, projector_px: np.ndarray,
     return p, gap, angle
 
 
-def incidence_cosines(points_mm: np.ndarray, calibration: ProCamCalibration) -> tuple[np.ndarray, np.ndarray]:
+def incidence_cosines(points_mm: np.ndarray, calibration: ProCamCalibration, *,
+                      workers: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Cosines of the angles between the surface normal and the camera / projector rays, (H, W) float32 each.
 
     Normals come from the pixel grid (cross product of central differences), NaN where a neighbour is
     missing and on the image border. At grazing incidence the projected pattern is smeared across the
     surface and the phase is biased (~0.1 mm at cos < 0.3 on the benchmark rig), so such points can be
     dropped. The differences are taken in float64 and rounded to float32 (1e-7 relative: plenty for
-    a threshold, half the memory traffic).
+    a threshold, half the memory traffic). Bands of rows are computed by ``workers`` threads
+    (default: one per CPU).
 
     Parameters
     ----------
@@ -364,9 +396,24 @@ def incidence_cosines(points_mm: np.ndarray, calibration: ProCamCalibration) -> 
         Camera frame, NaN where no point.
     """
     P = np.asarray(points_mm, dtype=np.float64)
+    centre = -calibration.projector_from_camera.rotation.T @ calibration.projector_from_camera.translation_mm
+    to_camera = np.empty(P.shape[:2], np.float32)
+    to_projector = np.empty(P.shape[:2], np.float32)
+
+    def band(top: int, bottom: int, lo: int, hi: int) -> None:
+        rows = slice(top - lo, bottom - lo)
+        cam, prj = _band_cosines(P[lo:hi], centre)
+        to_camera[top:bottom], to_projector[top:bottom] = cam[rows], prj[rows]
+
+    _map_bands(P.shape[0], band, workers)
+    return to_camera, to_projector
+
+
+def _band_cosines(P: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`incidence_cosines` of the points ``P`` (h, w, 3) mm, NaN on their border; ``centre`` (3,) mm is
+    the projector's."""
     h, w = P.shape[:2]
     inner = (slice(1, -1), slice(1, -1))
-    centre = -calibration.projector_from_camera.rotation.T @ calibration.projector_from_camera.translation_mm
 
     def diff(a: np.ndarray | float, b: np.ndarray) -> np.ndarray:
         """a - b in float32, computed in float64."""
@@ -377,7 +424,6 @@ def incidence_cosines(points_mm: np.ndarray, calibration: ProCamCalibration) -> 
     ux, uy, uz = (diff(c[1:-1, 2:], c[1:-1, :-2]) for c in planes)
     vx, vy, vz = (diff(c[2:, 1:-1], c[:-2, 1:-1]) for c in planes)
     normal = (uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx)
-    del ux, uy, uz, vx, vy, vz
     n_len = np.sqrt(normal[0] ** 2 + normal[1] ** 2 + normal[2] ** 2)
     cosines = []
     # rays from the point to the camera centre (the origin) and to the projector centre
