@@ -250,8 +250,8 @@ def reconstruct(
     mesh, _index = grid_mesh(tri.points_mm, keep, focal_px=focal, max_edge_factor=max_edge_factor,
                              colors=_colors(capture, decoded))
     rows, cols = np.nonzero(keep)
-    fields = {"pixel_x": cols.astype(np.float64), "pixel_y": rows.astype(np.float64),
-              "modulation": np.asarray(decoded.modulation[keep], dtype=np.float64),
+    # PointCloud converts the fields to float64 (copies them): no conversion here
+    fields = {"pixel_x": cols, "pixel_y": rows, "modulation": decoded.modulation[keep],
               "ray_gap_mm": tri.ray_gap_mm[keep]}
     # the mesh has one vertex per kept pixel in row-major order: the cloud's points
     cloud = PointCloud(mesh.vertices_mm, colors=mesh.vertex_colors, fields=fields)

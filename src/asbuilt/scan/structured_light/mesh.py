@@ -64,13 +64,12 @@ def grid_mesh(points_mm: np.ndarray, valid: np.ndarray | None = None, *, focal_p
     if valid is not None:
         ok &= np.asarray(valid, dtype=bool)
     h, w = ok.shape
-    index = np.full((h, w), -1, dtype=np.int64)
-    flat = np.flatnonzero(ok)
-    index.ravel()[flat] = np.arange(flat.size)
-    if h < 2 or w < 2 or flat.size < 3:
+    # the vertex of each pixel (-1 for none), int32 while the faces are assembled (half the memory)
+    vertex_of = np.cumsum(ok, axis=None, dtype=np.int32).reshape(h, w) - 1
+    vertex_of[~ok] = -1
+    if h < 2 or w < 2 or vertex_of.max(initial=-1) < 2:
         raise ReconstructionError("grid_mesh: fewer than three neighbouring points, nothing to mesh")
     limit_factor = None if focal_px is None else max_edge_factor / float(focal_px)
-    vertex_of = index.astype(np.int32)  # faces are assembled in int32 (half the memory), Mesh keeps int64
 
     def band(top: int) -> list[np.ndarray]:
         rows = slice(top, min(top + _BAND_ROWS, h - 1) + 1)
@@ -82,10 +81,8 @@ def grid_mesh(points_mm: np.ndarray, valid: np.ndarray | None = None, *, focal_p
     with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
         bands = list(pool.map(band, range(0, h - 1, _BAND_ROWS)))
     faces = np.concatenate([b[kind] for kind in range(4) for b in bands])
-    vertex_colors = None
-    if colors is not None:
-        vertex_colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)[flat]
-    return Mesh(P.reshape(-1, 3)[flat], faces, vertex_colors), index
+    vertex_colors = None if colors is None else np.asarray(colors, dtype=np.uint8)[ok]
+    return Mesh(P[ok], faces, vertex_colors), vertex_of.astype(np.int64)
 
 
 def _band_faces(P: np.ndarray, ok: np.ndarray, *, limit_factor: float | None,
