@@ -232,9 +232,8 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
         if margin.sum() >= 50:
             more, more_spread = _background_chroma(chroma, margin, 0, rng, min_share=0.2)
             centres, spread = np.vstack([centres, more]), np.concatenate([spread, more_spread])
-    dist = np.min(np.linalg.norm(chroma[..., None, :] - centres[None, None], axis=-1) / spread, axis=-1)
-    probable_fg = candidates & (dist > 6.0) & (np.min(np.linalg.norm(chroma[..., None, :] - centres[None, None],
-                                                                     axis=-1), axis=-1) > 0.025)
+    dist, dist_abs = _nearest(chroma, centres, spread)
+    probable_fg = candidates & (dist > 6.0) & (dist_abs > 0.025)
     lab_fg = _lab_candidates(small, candidates, ring, band, rng)
     # a part of the background's own chromaticity (grey on white): only colour and brightness tell it apart
     by_colour = bool(probable_fg.sum() >= 0.25 * (probable_fg | lab_fg).sum())
@@ -290,6 +289,18 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     return parts
 
 
+def _nearest(image: np.ndarray, centres: np.ndarray, spread: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distances of each pixel of ``image`` (h, w, C) to the nearest of ``centres`` (K, C):
+    ``(in units of each centre's spread (K,), absolute)``, both (h, w) float32, one centre at a time."""
+    scaled = np.full(image.shape[:2], np.inf, np.float32)
+    absolute = np.full(image.shape[:2], np.inf, np.float32)
+    for c, sp in zip(np.asarray(centres, np.float32), np.asarray(spread, np.float32), strict=True):
+        d = np.sqrt(np.sum(np.square(image - c), axis=-1, dtype=np.float32))
+        np.minimum(absolute, d, out=absolute)
+        np.minimum(scaled, d / sp, out=scaled)
+    return scaled, absolute
+
+
 def _lab_candidates(small: np.ndarray, candidates: np.ndarray, ring: np.ndarray, band: int, rng: int
                     ) -> np.ndarray:
     """Probably part (h, w) bool by colour *and* brightness: pixels further from every background centre
@@ -299,7 +310,7 @@ def _lab_candidates(small: np.ndarray, candidates: np.ndarray, ring: np.ndarray,
 
     lab = cv2.cvtColor(cv2.GaussianBlur(small, (3, 3), 0), cv2.COLOR_BGR2Lab).astype(np.float32)
     centres, _ = _background_chroma(lab, ring, band, rng)
-    dist = np.min(np.linalg.norm(lab[..., None, :] - centres[None, None], axis=-1), axis=-1)
+    _, dist = _nearest(lab, centres, np.ones(len(centres)))
     threshold = max(12.0, float(np.quantile(dist[ring], 0.99)) * 1.5)
     return candidates & (dist > threshold)
 
