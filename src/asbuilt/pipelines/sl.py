@@ -490,18 +490,22 @@ def _write_mesh_stl(path: Path, mesh: Mesh) -> None:
             faces = mesh.faces[start:start + _CHUNK]
             record = np.empty(len(faces), dtype=_STL_FACE)  # not zeros: calloc maps fresh pages each chunk
             record["attributes"] = 0
-            for k in range(3):
-                corner = faces[:, k]
-                for axis, plane in enumerate((x, y, z)):
-                    record["vertices"][:, k, axis] = plane[corner]
+            # the corners a, b, c as (n,) float64 coordinates, gathered once
+            (ax, ay, az), (bx, by, bz), (cx, cy, cz) = ((x[i], y[i], z[i]) for i in faces.T)
+            corners = np.empty((len(faces), 3, 3), np.float32)
+            for k, corner in enumerate(((ax, ay, az), (bx, by, bz), (cx, cy, cz))):
+                for axis in range(3):
+                    corners[:, k, axis] = corner[axis]
+            record["vertices"] = corners
             # normal = (b - a) x (c - a), in float64 from the mm coordinates
-            a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
-            ux, uy, uz = x[b] - x[a], y[b] - y[a], z[b] - z[a]
-            wx, wy, wz = x[c] - x[a], y[c] - y[a], z[c] - z[a]
+            ux, uy, uz = bx - ax, by - ay, bz - az
+            wx, wy, wz = cx - ax, cy - ay, cz - az
             normal = (uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx)
             length = np.sqrt(normal[0] ** 2 + normal[1] ** 2 + normal[2] ** 2)
+            unit = np.empty((len(faces), 3), np.float32)
             for axis, n in enumerate(normal):
-                record["normal"][:, axis] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+                unit[:, axis] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+            record["normal"] = unit
             record.tofile(handle)
 
 
