@@ -229,28 +229,21 @@ def _half_level(profile: np.ndarray, rows: np.ndarray, idx: np.ndarray, half: np
                 ) -> np.ndarray:
     """Sub-sample index where each step (``rows``, peak ``idx``) crosses the mean of its two levels (NaN if none).
 
-    Each level is the profile's extreme on its side of the peak, out to ``half + stretch`` samples:
-    the lowest value on the dark side, the highest on the bright one. Beside a plain step that is the
-    plateau; where a narrow band lies between the step and its neighbour (a hole's wall seen at a
-    grazing angle, dark, between the top face and the table seen through the hole; a shadow between
-    the part and the lit table), it is the band's own level, not the level beyond it, which would move
-    the crossing into the band. The crossing is searched within ``±half`` and nearest to the peak.
+    The levels are the profile's means over ``stretch + 1`` samples reaching outwards from ``half``
+    samples before and after the peak (the noise of single samples would move the crossing); the
+    crossing is searched within ``±half`` and nearest to the peak.
     """
     s = profile.shape[1]
     lo = np.clip(idx - half, 0, s - 1)
     hi = np.clip(idx + half, 0, s - 1)
-    j = np.arange(s)[None, :]
-    sign = np.where(profile[rows, hi] >= profile[rows, lo], 1.0, -1.0)[:, None]
-    signed = profile[rows] * sign
-    before = (j >= (lo - stretch)[:, None]) & (j <= idx[:, None])
-    after = (j >= idx[:, None]) & (j <= (hi + stretch)[:, None])
-    level_lo = np.where(before, signed, np.inf).min(axis=1) * sign[:, 0]
-    level_hi = np.where(after, signed, -np.inf).max(axis=1) * sign[:, 0]
+    reach = np.arange(stretch + 1)[None, :]
+    level_lo = profile[rows[:, None], np.clip(lo[:, None] - reach, 0, s - 1)].mean(axis=1)
+    level_hi = profile[rows[:, None], np.clip(hi[:, None] + reach, 0, s - 1)].mean(axis=1)
     d = profile[rows] - 0.5 * (level_lo + level_hi)[:, None]
     cross = np.signbit(d[:, :-1]) != np.signbit(d[:, 1:])
-    jj_ = j[:, :-1]
-    inside = (jj_ >= lo[:, None]) & (jj_ < hi[:, None])
-    score = np.where(cross & inside, np.abs(jj_ + 0.5 - idx[:, None]), np.inf)
+    j = np.arange(s - 1)[None, :]
+    inside = (j >= lo[:, None]) & (j < hi[:, None])
+    score = np.where(cross & inside, np.abs(j + 0.5 - idx[:, None]), np.inf)
     jj = np.argmin(score, axis=1)
     k = np.arange(len(rows))
     d0, d1 = d[k, jj], d[k, jj + 1]
