@@ -4,7 +4,8 @@ Reconstruction: read the capture (checked against its manifest) -> decode (masks
 triangulate (camera frame) -> outlier filtering (grid neighbours, then Open3D's statistical filter)
 -> grid mesh (shortest diagonal, edge limit) and optionally a watertight Poisson mesh -> the run
 folder (:func:`write_reconstruction`): ``cloud.ply``, ``mesh.ply``, ``mesh.stl``, ``depth.png``,
-``validity.png``, ``reconstruction.json``.
+``validity.png``, ``reconstruction.json``. A 2 MP capture set takes ~3 s on two idle cores, about
+half of it reading the PNG frames and writing the ~380 MB of output files.
 """
 
 from __future__ import annotations
@@ -178,8 +179,9 @@ def reconstruct(
         Must match the capture's camera and projector sizes.
     decode_options : DecodeOptions, optional
     filter_outliers : bool
-        Drop points with fewer than 4 close grid neighbours (isolated points, mixed pixels at depth
-        edges): linear in the pixels, ~0.3 s per 2 MP.
+        Drop points with fewer than 7 of their 8 grid neighbours close by (isolated points, mixed
+        pixels at depth edges, the outermost ring of each region) and, with ``min_incidence_cos``,
+        points at grazing incidence: linear in the pixels, ~0.15 s per 2 MP on two cores.
     statistical_filter : bool
         Then also Open3D's statistical outlier removal (20 neighbours, 3 sigma); off by default: it
         costs 2-4 s per 2 MP on two cores and finds little the grid filter left.
