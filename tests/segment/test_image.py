@@ -44,7 +44,27 @@ def test_segmentation_finds_the_plate(photo) -> None:  # type: ignore[no-untyped
     assert len(parts) == 1
     truth = render.truth.object_id == 1
     iou = (parts[0].mask & truth).sum() / (parts[0].mask | truth).sum()
-    assert iou > 0.97
+    assert iou > 0.96
+    # the mask only has to be right to a few pixels (the outline is located at full resolution afterwards):
+    # every wrong pixel lies within 3 px of the true boundary
+    import cv2
+
+    near = cv2.morphologyEx(truth.astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((7, 7), np.uint8)).astype(bool)
+    assert not ((parts[0].mask ^ truth) & ~near).any()
+
+
+def test_grabcut_crop_keeps_a_part_far_from_the_seed(photo) -> None:  # type: ignore[no-untyped-def]
+    """GrabCut runs on the box around the probably-part pixels: the same part is found with a crop
+    margin as with the whole image."""
+    from asbuilt.calibrate.markers import marker_mapping
+    from asbuilt.calibrate.mat import MatLayout
+
+    cam, layout, render = photo
+    ref, _ = marker_mapping(render.image, MatLayout.from_dict(layout), intrinsics=cam.intrinsics)
+    crop = segment_parts(render.image, exclude_px=ref.exclude_px, region_px=ref.region_px)
+    whole = segment_parts(render.image, exclude_px=ref.exclude_px, region_px=ref.region_px, crop_margin=1.0)
+    assert len(crop) == len(whole) == 1
+    assert (crop[0].mask ^ whole[0].mask).sum() < 0.02 * whole[0].area_px
 
 
 def test_part_at_border_and_nothing_to_segment(rng: np.random.Generator) -> None:

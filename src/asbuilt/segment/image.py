@@ -7,8 +7,11 @@ in linear light), which a cast shadow or an uneven light leaves unchanged: the p
 table, not part. The chromaticities of the background region give a robust model (k-means centres);
 pixels far from every centre are "probably part", the rest "probably background", and ``cv2.grabCut``
 refines that labelling with its colour models and graph cut on the chromaticity. GrabCut runs on a
-reduced copy (about 0.5 MP) for speed: the outline is located afterwards to a fraction of a pixel at
-full resolution (:mod:`asbuilt.profile.outline`), so the mask only has to be right to a few pixels.
+reduced copy (about 0.5 MP), and only on the box around the probably-part pixels (plus a margin), for
+speed — its background model is then the part's own surroundings rather than the whole table, which
+also keeps shadowed paper seen through a hole from looking like part: the outline is located afterwards
+to a fraction of a pixel at full resolution (:mod:`asbuilt.profile.outline`), so the mask only has to be
+right to a few pixels.
 
 Photo quality is checked first (:func:`check_image_quality`): focus from the width of the strongest
 edges, exposure from the share of clipped and of dark pixels.
@@ -52,7 +55,9 @@ def check_image_quality(image: np.ndarray, *, max_edge_sigma_px: float = 3.0, ma
     if gray.dtype != np.uint8:
         gray = cv2.convertScaleAbs(gray, alpha=255.0 / max(1.0, float(gray.max())))
     sel = np.ones(gray.shape, bool) if region is None else region
-    clipped = float(100.0 * np.mean((image.reshape(*gray.shape, -1).max(axis=-1) >= 254)[sel]))
+    brightest = cv2.max(cv2.max(image[..., 0], image[..., 1]), image[..., 2]) \
+        if image.ndim == 3 and image.shape[-1] == 3 else image.reshape(*gray.shape, -1).max(axis=-1)
+    clipped = float(100.0 * np.mean((brightest >= 254)[sel]))
     dark = float(100.0 * np.mean(gray[sel] <= 8))
     f = gray.astype(np.float32)
     gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3) / 8.0
@@ -169,7 +174,8 @@ def _background_chroma(chroma: np.ndarray, ring: np.ndarray, band: int, rng: int
 def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | list[np.ndarray] = (),
                   region_px: np.ndarray | None = None, roi: tuple[int, int, int, int] | None = None,
                   keep_inside: tuple[np.ndarray, ...] | list[np.ndarray] = (), min_area_frac: float = 2e-4,
-                  work_pixels: int = 500_000, iterations: int = 4, rng: int = 0) -> list[PartMask]:
+                  work_pixels: int = 500_000, iterations: int = 4, crop_margin: float = 0.05,
+                  rng: int = 0) -> list[PartMask]:
     """Masks of the parts in a BGR photo, largest first.
 
     The segmentation works on the shadow-invariant log-chromaticity
@@ -194,6 +200,11 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
         Smaller blobs (share of the image) are noise.
     work_pixels : int
         GrabCut works on a copy of about this many pixels.
+    iterations : int
+        GrabCut iterations.
+    crop_margin : float
+        GrabCut works on the bounding box of the probably-part pixels grown by this share of the reduced
+        image's longer side (its background colour model is then the part's surroundings).
     rng : int
         Seed of OpenCV's k-means and GrabCut initialisation (deterministic results).
 
@@ -247,11 +258,19 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     core = cv2.erode(probable_fg.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
     gc[core] = cv2.GC_FGD
     gc[sure_bg] = cv2.GC_BGD
+    # GrabCut only around the probable part: beyond the margin it could only label specks, which are dropped
+    ys, xs = np.nonzero(probable_fg)
+    margin = max(band + 2, round(crop_margin * max(sh, sw)))
+    y0, y1 = max(0, int(ys.min()) - margin), min(sh, int(ys.max()) + margin + 1)
+    x0, x1 = max(0, int(xs.min()) - margin), min(sw, int(xs.max()) + margin + 1)
+    gc_image = _grabcut_image(chroma, excluded, ring) if by_colour else small
+    gc_crop = np.ascontiguousarray(gc[y0:y1, x0:x1])
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     cv2.setRNGSeed(int(rng))
-    cv2.grabCut(_grabcut_image(chroma, excluded, ring) if by_colour else small, gc, None, bgd, fgd,  # type: ignore[call-overload]
+    cv2.grabCut(np.ascontiguousarray(gc_image[y0:y1, x0:x1]), gc_crop, None, bgd, fgd,  # type: ignore[call-overload]
                 iterations, cv2.GC_INIT_WITH_MASK)
-    fg = ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)).astype(np.uint8)
+    fg = np.zeros((sh, sw), np.uint8)
+    fg[y0:y1, x0:x1] = (gc_crop == cv2.GC_FGD) | (gc_crop == cv2.GC_PR_FGD)
     if by_colour:
         # what GrabCut smoothed over but has the background's very chromaticity is the table seen through
         # a hole (lit or in the hole's shadow): open it again
@@ -292,13 +311,20 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
 def _nearest(image: np.ndarray, centres: np.ndarray, spread: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distances of each pixel of ``image`` (h, w, C) to the nearest of ``centres`` (K, C):
     ``(in units of each centre's spread (K,), absolute)``, both (h, w) float32, one centre at a time."""
+    channels = [np.ascontiguousarray(image[..., j], dtype=np.float32) for j in range(image.shape[-1])]
     scaled = np.full(image.shape[:2], np.inf, np.float32)
     absolute = np.full(image.shape[:2], np.inf, np.float32)
+    d2, diff = np.empty_like(scaled), np.empty_like(scaled)
     for c, sp in zip(np.asarray(centres, np.float32), np.asarray(spread, np.float32), strict=True):
-        d = np.sqrt(np.sum(np.square(image - c), axis=-1, dtype=np.float32))
-        np.minimum(absolute, d, out=absolute)
-        np.minimum(scaled, d / sp, out=scaled)
-    return scaled, absolute
+        d2.fill(0.0)
+        for channel, value in zip(channels, c, strict=True):
+            np.subtract(channel, value, out=diff)
+            np.multiply(diff, diff, out=diff)
+            d2 += diff
+        np.minimum(absolute, d2, out=absolute)
+        d2 *= np.float32(1.0) / (sp * sp)
+        np.minimum(scaled, d2, out=scaled)
+    return np.sqrt(scaled, out=scaled), np.sqrt(absolute, out=absolute)
 
 
 def _lab_candidates(small: np.ndarray, candidates: np.ndarray, ring: np.ndarray, band: int, rng: int
