@@ -72,3 +72,29 @@ def test_cast_shadow_is_not_the_part(shadow_px: float, rng: np.random.Generator)
     q = old[ok_old]
     q_right = q[(np.abs(q[:, 0] - x1 - shadow_px / 2) < 6) & (q[:, 1] > y0 + 6) & (q[:, 1] < y1 - 6)]
     assert np.median(q_right[:, 0]) - x1 > 0.5 * shadow_px
+
+
+def test_hole_without_a_closed_edge_is_dropped(rng: np.random.Generator) -> None:
+    """Two holes in the mask of a grey plate on white: a real round hole, and a disc of the mask over a
+    patch where only half the disc (a bright half-disc: a reflection) differs from the metal. The first
+    is a hole; the second's edge is missing over half its boundary, so it is not."""
+    import cv2
+
+    from asbuilt.profile.outline import linear_channels, longest_gap, subpixel_rings
+
+    h, w = 200, 300
+    paper, metal = np.array([0.84, 0.88, 0.88]), np.array([0.40, 0.37, 0.36])
+    yy, xx = np.mgrid[0:h, 0:w]
+    part = (xx > 30) & (xx < 270) & (yy > 30) & (yy < 170)
+    real = (xx - 90.3) ** 2 + (yy - 100.2) ** 2 < 22.0**2
+    patch = ((xx - 200.0) ** 2 + (yy - 100.0) ** 2 < 22.0**2) & (yy < 100.0)
+    lin = np.where((part & ~real & ~patch)[..., None], metal, paper).astype(np.float64)
+    lin = cv2.GaussianBlur(lin, (0, 0), 0.8) + rng.normal(0, 0.004, (h, w, 3))
+    image = np.clip(np.rint(255 * np.clip(lin, 0, 1) ** (1 / 2.2)), 0, 255).astype(np.uint8)
+    mask = part & ~real & ~((xx - 200.0) ** 2 + (yy - 100.0) ** 2 < 22.0**2)
+    (outer, holes), = trace_regions(mask)
+    assert len(holes) == 2
+    _, kept = subpixel_rings(linear_channels(image), mask, outer, holes)
+    assert len(kept) == 1 and abs(kept[0].points_px[:, 0].mean() - 90.3) < 1.0
+    assert longest_gap(np.array([True, False, False, True, True, False])) == pytest.approx(2 / 6)
+    assert longest_gap(np.array([False, True, True, False])) == pytest.approx(2 / 4)  # wraps around

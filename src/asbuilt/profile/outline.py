@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Ring", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray", "log_chromaticity",
-           "refine_outline", "refine_ring", "subpixel_rings", "trace_regions"]
+           "longest_gap", "refine_outline", "refine_ring", "subpixel_rings", "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 
@@ -495,16 +495,36 @@ def trace_regions(mask: np.ndarray, *, min_hole_px: int = 30) -> list[tuple[np.n
     return out
 
 
+def longest_gap(ok: np.ndarray) -> float:
+    """Share of a closed ring's samples ``ok (N,) bool`` in its longest circular run of ``False``."""
+    ok = np.asarray(ok, bool)
+    if ok.all():
+        return 0.0
+    if not ok.any():
+        return 1.0
+    bad = np.roll(~ok, -int(np.argmax(ok)))  # starts at a found sample: no run wraps around
+    edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
+    return float(np.max(np.flatnonzero(edges < 0) - np.flatnonzero(edges > 0))) / len(ok)
+
+
 def subpixel_rings(linear: np.ndarray, region_mask: np.ndarray, outer: np.ndarray, holes: list[np.ndarray], *,
-                   search_px: float = 6.0, min_contrast: float = 0.01, smooth_px: float = 1.5
-                   ) -> tuple[Ring, list[Ring]]:
+                   search_px: float = 6.0, min_contrast: float = 0.01, smooth_px: float = 1.5,
+                   min_hole_edge_share: float = 0.4, max_hole_gap: float = 1.0 / 3.0) -> tuple[Ring, list[Ring]]:
     """Refine one region's outer contour and its holes (outward = away from the material) with
     :func:`refine_outline` on the linear image (H, W, 3); only the points where the part's edge was
-    found are kept."""
+    found are kept.
 
-    def one(contour: np.ndarray, is_hole: bool) -> Ring:
+    A hole of the mask is a hole of the part only where a sharp edge closes around it: holes whose edge
+    is found at under ``min_hole_edge_share`` of their samples, or that lack it over a run longer than
+    ``max_hole_gap`` of their boundary (a shadow's or a reflection's patch, bounded by an edge on one side
+    only), are dropped.
+    """
+
+    def one(contour: np.ndarray, is_hole: bool) -> tuple[Ring, np.ndarray]:
         pts, nrm, ok = refine_outline(linear, contour, inside_mask=region_mask, search_px=search_px,
                                       min_contrast=min_contrast, smooth_px=smooth_px)
-        return Ring(pts[ok], nrm[ok], is_hole)
+        return Ring(pts[ok], nrm[ok], is_hole), ok
 
-    return one(outer, False), [one(h, True) for h in holes]
+    rings = [one(h, True) for h in holes]
+    kept = [ring for ring, ok in rings if ok.mean() >= min_hole_edge_share and longest_gap(ok) <= max_hole_gap]
+    return one(outer, False)[0], kept
