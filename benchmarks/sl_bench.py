@@ -352,9 +352,9 @@ def _speed(sizes: dict[str, Any], seq: Any, quick: bool) -> tuple[list[dict[str,
         scene = _scenes()["dumbbell"]
         for size in SPEED_SIZES if not quick else SPEED_SIZES[:2]:
             cam_s, prj_s = _rig(size, sizes["projector"])
-            cap, _ = _render(scene, cam_s, prj_s, seq, 7)
             folder = Path(tmp) / f"cap_{size[0]}"
-            _write_folder(folder, cap)
+            # only the folder is kept: the render (~0.5 GB at 2 MP) is freed before the timed jobs
+            _write_folder(folder, _render(scene, cam_s, prj_s, seq, 7)[0])
             calib_path = Path(tmp) / f"calib_{size[0]}.json"
             write_calibration(calib_path, ProCamCalibration(cam_s.intrinsics, prj_s.intrinsics,
                                                             prj_s.cam_from_world @ cam_s.cam_from_world.inverse()))
