@@ -114,3 +114,24 @@ def test_slow_edge_wander_is_not_shape() -> None:
     m = measure_profile(outline, [], pixel_mm=px)
     assert [p.kind for p in m.primitives] == ["line"] * 4
     assert abs(m.bbox["width_mm"] - 120) < 0.05 and abs(m.bbox["height_mm"] - 80) < 0.05
+
+
+@pytest.mark.parametrize("where", [0.2, 0.5])
+def test_stray_run_of_edge_points_does_not_stand_out(where: float, rng: np.random.Generator) -> None:
+    """15 consecutive edge points (of 400 along a side, 0.3 mm apart) taken 1.2 mm outside the part (a
+    shadow's edge) would be a short line of their own and push the rectangle out; they are dropped."""
+    s = np.linspace(0, 1, 400, endpoint=False)[:, None]
+    a, b, c, d = np.array([0, 0.0]), np.array([120.0, 0]), np.array([120.0, 80]), np.array([0, 80.0])
+    ring = np.vstack([a + s * (b - a), b + s * (c - b), c + s * (d - c), d + s * (a - d)])
+    k = round(where * 400)
+    ring[k:k + 15, 1] -= 1.2  # the bottom side: outwards is -y
+    ring += rng.normal(0, 0.01, ring.shape)
+    m = measure_profile(ring, [], pixel_mm=0.1)
+    assert abs(m.bbox["width_mm"] - 120) < 0.02 and abs(m.bbox["height_mm"] - 80) < 0.02
+    assert sorted(p.kind for p in m.primitives) == ["line"] * 4
+    assert abs(m.area_mm2 - 9600) < 2.0
+    # a real step of the outline (a tab 18 mm long, 4 % of the ring's points) is kept
+    tab = np.vstack([a + s * (b - a), b + s * (c - b), c + s * (d - c), d + s * (a - d)])
+    tab[100:160, 1] -= 1.2
+    kept = [p.shape for p in measure_profile(tab, [], pixel_mm=0.1).primitives if isinstance(p.shape, Line2D)]
+    assert any(abs(ln.length_mm - 18.0) < 0.5 and ln.start_mm[1] + ln.end_mm[1] < -1.0 for ln in kept)

@@ -174,9 +174,18 @@ def _turn_deg(points: np.ndarray, idx: list[int], k: int) -> float:
     return math.degrees(math.acos(float(np.clip(np.dot(u, v) / (nu * nv), -1.0, 1.0))))
 
 
-def fit_primitives(points_mm: np.ndarray, *, tolerance_mm: float, corner_deg: float = 30.0
-                   ) -> list[FittedPrimitive]:
+def fit_primitives(points_mm: np.ndarray, *, tolerance_mm: float, corner_deg: float = 30.0,
+                   max_run_share: float = 0.02, run_tol: float = 4.0) -> list[FittedPrimitive]:
     """Split a closed ring (N, 2) mm (open, in order) into lines, arcs or one circle.
+
+    A short run of stray edge points (a shadow's or a wall's edge taken for the part's over a few
+    pixels) would become a primitive of its own standing out of the outline. After a first fit, every
+    primitive of at most ``max_run_share`` of the points, between neighbours fitted to as many points
+    each (lines) or twice as many (arcs, whose circles are less certain far out), whose points lie, by
+    the median, more than ``run_tol`` tolerances outside both neighbours' shapes (extended: lines as
+    lines, arcs as their circles), where those neighbours continue each other or turn convexly (at a
+    concave turn a fillet lies outside both), is a stray run: its points are dropped and the ring
+    fitted again (CCW outer rings only). The indices of the result still refer to ``points_mm``.
 
     Raises
     ------
@@ -184,6 +193,67 @@ def fit_primitives(points_mm: np.ndarray, *, tolerance_mm: float, corner_deg: fl
         Fewer than 8 points.
     """
     p = np.asarray(points_mm, dtype=np.float64).reshape(-1, 2)
+    prims = _fit_ring(p, tolerance_mm=tolerance_mm, corner_deg=corner_deg)
+    stray = _stray_runs(p, prims, float(tolerance_mm), max_run_share, run_tol, corner_deg)
+    if not stray.any() or (~stray).sum() < 8:
+        return prims
+    kept = np.flatnonzero(~stray)
+    return [FittedPrimitive(fp.shape, fp.rms_mm, fp.max_mm, fp.points, int(kept[fp.first]), int(kept[fp.last]))
+            for fp in _fit_ring(p[kept], tolerance_mm=tolerance_mm, corner_deg=corner_deg)]
+
+
+def _outside(shape: Primitive, q: np.ndarray) -> np.ndarray:
+    """Signed distance (M,) mm of points ``q`` (M, 2) outside a CCW outer boundary's primitive (extended)."""
+    if isinstance(shape, Line2D):
+        d = (shape.end_mm - shape.start_mm) / max(shape.length_mm, 1e-12)
+        return np.asarray((q - shape.start_mm) @ np.array([d[1], -d[0]]))
+    r = np.linalg.norm(q - shape.center_mm, axis=1) - shape.radius_mm
+    return np.asarray(r if not isinstance(shape, Arc2D) or shape.sweep_rad > 0 else -r)
+
+
+def _direction(shape: Primitive, at_end: bool) -> np.ndarray | None:
+    """Unit tangent (2,) of a line or an arc at its start or end (None for a circle)."""
+    if isinstance(shape, Line2D):
+        return np.asarray((shape.end_mm - shape.start_mm) / max(shape.length_mm, 1e-12))
+    if isinstance(shape, Arc2D):
+        a = shape.start_angle_rad + (shape.sweep_rad if at_end else 0.0)
+        return np.array([-math.sin(a), math.cos(a)]) * math.copysign(1.0, shape.sweep_rad)
+    return None
+
+
+def _stray_runs(p: np.ndarray, prims: list[FittedPrimitive], tol: float, max_share: float, run_tol: float,
+                corner_deg: float) -> np.ndarray:
+    """Points (N,) bool of the primitives that stand out of a CCW ring as stray runs (:func:`fit_primitives`)."""
+    n = len(p)
+    stray = np.zeros(n, bool)
+    k = len(prims)
+    if k < 3 or _signed_area_ring(p) <= 0:
+        return stray
+    for i, fp in enumerate(prims):
+        if fp.points > max_share * n or any(nb.points < (1 if nb.kind == "line" else 2) * fp.points
+                                            for nb in (prims[i - 1], prims[(i + 1) % k])):
+            continue
+        before, after = prims[i - 1].shape, prims[(i + 1) % k].shape
+        d0, d1 = _direction(before, True), _direction(after, False)
+        if d0 is None or d1 is None:
+            continue
+        turn = math.degrees(math.atan2(d0[0] * d1[1] - d0[1] * d1[0], float(d0 @ d1)))
+        if turn < -corner_deg:
+            continue  # a concave turn: a fillet lies outside both neighbours
+        idx = np.arange(fp.first, fp.last + (n if fp.last < fp.first else 0) + 1) % n
+        out = np.minimum(_outside(before, p[idx]), _outside(after, p[idx]))
+        if float(np.median(out)) > run_tol * tol:
+            stray[idx] = True
+    return stray
+
+
+def _signed_area_ring(ring: np.ndarray) -> float:
+    x, y = ring[:, 0], ring[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def _fit_ring(p: np.ndarray, *, tolerance_mm: float, corner_deg: float) -> list[FittedPrimitive]:
+    """:func:`fit_primitives` without the stray runs' removal."""
     n = len(p)
     if n < 8:
         raise InvalidValueError(f"fit_primitives: a ring needs at least 8 points, got {n}")
