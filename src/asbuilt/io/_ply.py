@@ -1,8 +1,11 @@
-"""PLY through ``plyfile``: vertex elements with every scalar property, written as float64.
+"""PLY: vertex elements with every scalar property, written as float64.
 
 Shared by point clouds and meshes. trimesh's PLY writer stores coordinates as float32 (7.6e-6 mm
-steps at 100 mm) and Open3D's drops unknown vertex properties, so PLY is written here with
-``plyfile``, which keeps float64 and any number of named scalar properties.
+steps at 100 mm) and Open3D's drops unknown vertex properties, so PLY is read, and written as
+text, with ``plyfile``, which keeps float64 and any number of named scalar properties. Binary
+files are written here, byte for byte the file ``plyfile`` writes (tested): it writes a face list
+one Python call per face (~6 s for the 3.6 M triangles of a 2 MP structured-light scan), where
+numpy writes the records in bulk.
 """
 
 from __future__ import annotations
@@ -122,6 +125,12 @@ def read_ply(path: Path) -> PlyVertices:
     return PlyVertices(points, normals, colors, fields)
 
 
+_PLY_FACE = np.dtype([("count", "u1"), ("vertex_indices", "<i4", (3,))])
+_PLY_TYPES = {"<f8": "double", "u1": "uchar"}
+#: rows converted and written at a time (at most ~26 MB of records)
+CHUNK_ROWS = 1 << 19
+
+
 def write_ply(
     path: Path,
     points: np.ndarray,
@@ -135,31 +144,55 @@ def write_ply(
 ) -> None:
     """Write vertices (float64 x, y, z, normals and fields; uint8 colours) and optional triangles.
 
-    ``path`` is written directly: callers pass the temporary path of an atomic write.
+    ``path`` is written directly: callers pass the temporary path of an atomic write. Binary files
+    are little-endian, faces an int32 ``vertex_indices`` list with a uchar count.
     """
-    from plyfile import PlyData, PlyElement
-
     columns: list[tuple[str, str]] = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
+    values: list[np.ndarray] = [points[:, 0], points[:, 1], points[:, 2]]
     if normals is not None:
         columns += [("nx", "<f8"), ("ny", "<f8"), ("nz", "<f8")]
+        values += [normals[:, 0], normals[:, 1], normals[:, 2]]
     if colors is not None:
         columns += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-    for name in fields or {}:
+        values += [colors[:, 0], colors[:, 1], colors[:, 2]]
+    for name, field in (fields or {}).items():
         columns.append((name, "<f8"))
-    vertex = np.empty(points.shape[0], dtype=columns)
-    for i, c in enumerate("xyz"):
-        vertex[c] = points[:, i]
-    if normals is not None:
-        for i, c in enumerate(("nx", "ny", "nz")):
-            vertex[c] = normals[:, i]
-    if colors is not None:
-        for i, c in enumerate(("red", "green", "blue")):
-            vertex[c] = colors[:, i]
-    for name, values in (fields or {}).items():
-        vertex[name] = values
+        values.append(field)
+    if not binary:
+        _write_ply_text(path, points.shape[0], columns, values, faces, comments)
+        return
+    header = ["ply", "format binary_little_endian 1.0", *(f"comment {c}" for c in comments),
+              f"element vertex {points.shape[0]}", *(f"property {_PLY_TYPES[t]} {n}" for n, t in columns)]
+    if faces is not None:
+        header += [f"element face {faces.shape[0]}", "property list uchar int vertex_indices"]
+    with path.open("wb") as handle:
+        handle.write(("\n".join([*header, "end_header"]) + "\n").encode("ascii"))
+        for start in range(0, points.shape[0], CHUNK_ROWS):
+            rows = slice(start, start + CHUNK_ROWS)
+            vertex = np.empty(len(points[rows]), dtype=columns)
+            for (name, _), column in zip(columns, values, strict=True):
+                vertex[name] = column[rows]
+            vertex.tofile(handle)
+        for start in range(0, 0 if faces is None else faces.shape[0], CHUNK_ROWS):
+            assert faces is not None
+            chunk = faces[start:start + CHUNK_ROWS]
+            face = np.empty(len(chunk), dtype=_PLY_FACE)
+            face["count"] = 3
+            face["vertex_indices"] = chunk
+            face.tofile(handle)
+
+
+def _write_ply_text(path: Path, n: int, columns: list[tuple[str, str]], values: list[np.ndarray],
+                    faces: np.ndarray | None, comments: tuple[str, ...]) -> None:
+    """ASCII PLY through plyfile."""
+    from plyfile import PlyData, PlyElement
+
+    vertex = np.empty(n, dtype=columns)
+    for (name, _), column in zip(columns, values, strict=True):
+        vertex[name] = column
     elements = [PlyElement.describe(vertex, "vertex")]
     if faces is not None:
         face = np.empty(faces.shape[0], dtype=[("vertex_indices", "i4", (3,))])
         face["vertex_indices"] = faces
         elements.append(PlyElement.describe(face, "face", len_types={"vertex_indices": "u1"}))
-    PlyData(elements, text=not binary, byte_order="<", comments=list(comments)).write(str(path))
+    PlyData(elements, text=True, byte_order="<", comments=list(comments)).write(str(path))

@@ -29,7 +29,7 @@ import numpy as np
 from asbuilt.errors import InputError, InvalidValueError, UnitsWarning
 from asbuilt.geometry import Mesh
 from asbuilt.io._files import PathLike, engine_errors, expect_kind, format_of, input_file, output_file, write_errors
-from asbuilt.io._ply import write_ply
+from asbuilt.io._ply import CHUNK_ROWS, write_ply
 from asbuilt.io.atomic import atomic_path, atomic_write_bytes
 from asbuilt.units import check_extent_plausible, mm_per_unit
 
@@ -227,7 +227,7 @@ def write_mesh(path: PathLike, mesh: Mesh, *, units: str = "mm", binary: bool = 
     Raises
     ------
     InvalidValueError
-        A mesh without triangles, or ``units`` other than mm for 3MF.
+        A mesh without triangles (except to PLY: its vertices), or ``units`` other than mm for 3MF.
     InputError
         Unsupported extension, missing folder, or the write failed (the target is then untouched).
     """
@@ -236,8 +236,8 @@ def write_mesh(path: PathLike, mesh: Mesh, *, units: str = "mm", binary: bool = 
     p = output_file(path)
     fmt = format_of(p, None, MESH_WRITE_FORMATS, "mesh")
     scale = mm_per_unit(units)
-    if mesh.faces.shape[0] == 0:
-        raise InvalidValueError(f"write_mesh: {p.name}: the mesh has no triangles")
+    if mesh.faces.shape[0] == 0 and fmt != "ply":
+        raise InvalidValueError(f"write_mesh: {p.name}: the mesh has no triangles (only PLY can hold its vertices)")
     if fmt == "3mf" and scale != 1.0:
         raise InvalidValueError(
             "write_mesh: 3MF is written in millimetres (the file records its unit); drop units="
@@ -245,6 +245,10 @@ def write_mesh(path: PathLike, mesh: Mesh, *, units: str = "mm", binary: bool = 
         )
     vertices = mesh.vertices_mm / scale
     with write_errors(p, "mesh"):
+        if fmt == "stl" and binary:
+            with atomic_path(p) as tmp:
+                _write_stl_binary(tmp, vertices, mesh.faces)
+            return
         if fmt == "ply":
             with atomic_path(p) as tmp:
                 write_ply(
@@ -258,6 +262,41 @@ def write_mesh(path: PathLike, mesh: Mesh, *, units: str = "mm", binary: bool = 
             return
         tm = Mesh(vertices, mesh.faces, mesh.vertex_colors).to_trimesh()
         atomic_write_bytes(p, _export(tm, fmt, binary=binary))
+
+
+_STL_FACE = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attributes", "<u2")])
+
+
+def _write_stl_binary(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Binary STL: float32 corners, unit normals from the float64 corners (zero for degenerate triangles).
+
+    Written here, byte for byte the file trimesh exports (tested), because trimesh took ~2.5 s for
+    the 3.6 M triangles of a 2 MP structured-light scan; numpy writes the 50-byte records in chunks.
+    ``path`` is written directly (callers pass the temporary path of an atomic write).
+    """
+    x, y, z = (np.ascontiguousarray(vertices[:, k]) for k in range(3))
+    with path.open("wb") as handle:
+        handle.write(bytes(80) + np.uint32(len(faces)).tobytes())
+        for start in range(0, len(faces), CHUNK_ROWS):
+            chunk = faces[start:start + CHUNK_ROWS]
+            record = np.empty(len(chunk), dtype=_STL_FACE)  # not zeros: calloc maps fresh pages each chunk
+            record["attributes"] = 0
+            (ax, ay, az), (bx, by, bz), (cx, cy, cz) = ((x[i], y[i], z[i]) for i in chunk.T)
+            corners = np.empty((len(chunk), 3, 3), np.float32)
+            for k, corner in enumerate(((ax, ay, az), (bx, by, bz), (cx, cy, cz))):
+                for axis in range(3):
+                    corners[:, k, axis] = corner[axis]
+            record["vertices"] = corners
+            # normal = (b - a) x (c - a), in float64
+            ux, uy, uz = bx - ax, by - ay, bz - az
+            wx, wy, wz = cx - ax, cy - ay, cz - az
+            normal = (uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx)
+            length = np.sqrt(normal[0] ** 2 + normal[1] ** 2 + normal[2] ** 2)
+            unit = np.empty((len(chunk), 3), np.float32)
+            for axis, n in enumerate(normal):
+                unit[:, axis] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+            record["normal"] = unit
+            record.tofile(handle)
 
 
 def _export(tm: Any, fmt: str, *, binary: bool) -> bytes:

@@ -413,7 +413,7 @@ def write_reconstruction(outdir: Path, result: SlReconstruction, *, stl: bool = 
     The files are written by a thread pool (numpy, OpenCV's PNG encoder and file writes release the
     GIL); ``reconstruction.json`` comes last, once the others are complete.
     """
-    from asbuilt.io import atomic_write_text, write_image, write_point_cloud
+    from asbuilt.io import atomic_write_text, write_image, write_mesh, write_point_cloud
 
     scale = float(result.report.depth_image["scale_mm"])
 
@@ -423,12 +423,12 @@ def write_reconstruction(outdir: Path, result: SlReconstruction, *, stl: bool = 
 
     writers: dict[str, Callable[[Path], None]] = {}
     if stl and len(result.mesh.faces):
-        writers["mesh.stl"] = lambda path: _write_mesh_stl(path, result.mesh)  # the largest first
+        writers["mesh.stl"] = lambda path: write_mesh(path, result.mesh)  # the largest first
     writers["cloud.ply"] = lambda path: write_point_cloud(path, result.cloud)
-    writers["mesh.ply"] = lambda path: _write_mesh_ply(path, result.mesh)
+    writers["mesh.ply"] = lambda path: write_mesh(path, result.mesh)
     if result.watertight is not None:
         watertight = result.watertight
-        writers["watertight.ply"] = lambda path: _write_mesh_ply(path, watertight)
+        writers["watertight.ply"] = lambda path: write_mesh(path, watertight)
     writers["depth.png"] = depth_png
     writers["validity.png"] = lambda path: write_image(path, result.valid)
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
@@ -439,76 +439,6 @@ def write_reconstruction(outdir: Path, result: SlReconstruction, *, stl: bool = 
     report = result.report.model_copy(update={"files": files})
     atomic_write_text(outdir / "reconstruction.json", report.to_json() + "\n")
     return files
-
-
-# Mesh files of a scan, written here in bulk: a 2 MP scan has ~3.6 M triangles, and
-# ``asbuilt.io.write_mesh`` spends ~6 s on them in PLY (plyfile writes a list property one Python
-# call per face) and ~2.5 s in STL (trimesh). The files are byte for byte the ones it writes.
-
-_STL_FACE = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attributes", "<u2")])
-_PLY_FACE = np.dtype([("count", "u1"), ("vertex_indices", "<i4", (3,))])
-_CHUNK = 1 << 19  # vertices or triangles converted at a time (at most 26 MB of records)
-
-
-def _write_mesh_ply(path: Path, mesh: Mesh) -> None:
-    """Binary little-endian PLY, atomically: float64 ``x y z`` and uint8 ``red green blue`` per vertex,
-    an int32 ``vertex_indices`` list (uchar count 3) per face, coordinates in mm."""
-    from asbuilt.io import atomic_write
-
-    columns = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
-    if mesh.vertex_colors is not None:
-        columns += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-    types = {"<f8": "double", "u1": "uchar"}
-    header = ["ply", "format binary_little_endian 1.0", "comment asbuilt: coordinates in mm",
-              f"element vertex {len(mesh.vertices_mm)}", *(f"property {types[t]} {name}" for name, t in columns),
-              f"element face {len(mesh.faces)}", "property list uchar int vertex_indices", "end_header"]
-    with atomic_write(path) as handle:
-        handle.write(("\n".join(header) + "\n").encode("ascii"))
-        for start in range(0, len(mesh.vertices_mm), _CHUNK):
-            part = slice(start, start + _CHUNK)
-            vertex = np.empty(len(mesh.vertices_mm[part]), dtype=columns)
-            for i, name in enumerate("xyz"):
-                vertex[name] = mesh.vertices_mm[part, i]
-            if mesh.vertex_colors is not None:
-                for i, name in enumerate(("red", "green", "blue")):
-                    vertex[name] = mesh.vertex_colors[part, i]
-            vertex.tofile(handle)
-        for start in range(0, len(mesh.faces), _CHUNK):
-            faces = mesh.faces[start:start + _CHUNK]
-            face = np.empty(len(faces), dtype=_PLY_FACE)
-            face["count"] = 3
-            face["vertex_indices"] = faces
-            face.tofile(handle)
-
-
-def _write_mesh_stl(path: Path, mesh: Mesh) -> None:
-    """Binary STL, atomically: float32 corners in mm, unit normals (zero for degenerate triangles)."""
-    from asbuilt.io import atomic_write
-
-    x, y, z = (np.ascontiguousarray(mesh.vertices_mm[:, k]) for k in range(3))
-    with atomic_write(path) as handle:
-        handle.write(bytes(80) + np.uint32(len(mesh.faces)).tobytes())
-        for start in range(0, len(mesh.faces), _CHUNK):
-            faces = mesh.faces[start:start + _CHUNK]
-            record = np.empty(len(faces), dtype=_STL_FACE)  # not zeros: calloc maps fresh pages each chunk
-            record["attributes"] = 0
-            # the corners a, b, c as (n,) float64 coordinates, gathered once
-            (ax, ay, az), (bx, by, bz), (cx, cy, cz) = ((x[i], y[i], z[i]) for i in faces.T)
-            corners = np.empty((len(faces), 3, 3), np.float32)
-            for k, corner in enumerate(((ax, ay, az), (bx, by, bz), (cx, cy, cz))):
-                for axis in range(3):
-                    corners[:, k, axis] = corner[axis]
-            record["vertices"] = corners
-            # normal = (b - a) x (c - a), in float64 from the mm coordinates
-            ux, uy, uz = bx - ax, by - ay, bz - az
-            wx, wy, wz = cx - ax, cy - ay, cz - az
-            normal = (uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx)
-            length = np.sqrt(normal[0] ** 2 + normal[1] ** 2 + normal[2] ** 2)
-            unit = np.empty((len(faces), 3), np.float32)
-            for axis, n in enumerate(normal):
-                unit[:, axis] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-            record["normal"] = unit
-            record.tofile(handle)
 
 
 def load_captures(folders: Sequence[str | Path], patterns: str | Path | None = None) -> list[Capture]:
