@@ -100,7 +100,7 @@ def test_capture_folder_errors(tmp_path: Path, rig) -> None:  # type: ignore[no-
     flipped = data[:middle] + bytes(b ^ 0x5A for b in data[middle:middle + 16]) + data[middle + 16:]
     for broken in (data[:middle], flipped, b""):
         (tmp_path / "capture_003.png").write_bytes(broken)
-        with pytest.raises(InputError, match=r"capture_003\.png: not a readable PNG image") as info:
+        with pytest.raises(InputError, match=r"capture_003\.png: .*(truncated or corrupt|empty)") as info:
             load_capture(tmp_path)
         assert "again" in (info.value.hint or "")
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import logging
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -88,6 +89,8 @@ def read_image(path: PathLike, *, mode: ImageMode = "color") -> np.ndarray:
     p = input_file(path, "image")
     format_of(p, None, IMAGE_READ_FORMATS, "image")
     data = p.read_bytes()
+    if data.startswith(_PNG_SIGNATURE) and b"eXIf" not in data:
+        return _decode_png(p, data, mode)
 
     from PIL import Image, UnidentifiedImageError
 
@@ -122,6 +125,28 @@ def read_image(path: PathLike, *, mode: ImageMode = "color") -> np.ndarray:
     if orientation != 1:
         logger.debug("%s: applying EXIF orientation %d", p.name, orientation)
     return _apply_orientation(pixels, orientation)
+
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _decode_png(p: Path, data: bytes, mode: ImageMode) -> np.ndarray:
+    """A PNG without EXIF (no orientation to apply), decoded once by OpenCV's libpng.
+
+    Pillow's check-decode is skipped for these: libpng itself rejects truncated and corrupt data
+    (CRC and zlib errors), and decoding once halves the time of reading a structured-light capture.
+    """
+    import cv2
+
+    flags = (cv2.IMREAD_UNCHANGED if mode == "unchanged" else cv2.IMREAD_COLOR) | cv2.IMREAD_IGNORE_ORIENTATION
+    with engine_errors(p, "image"):
+        pixels = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+        if pixels is not None and mode == "gray":
+            pixels = cv2.cvtColor(pixels, cv2.COLOR_BGR2GRAY)
+    if pixels is None:
+        raise InputError(f"{p.name}: the image is truncated or corrupt (libpng could not decode it)",
+                         hint="copy or export the image again")
+    return np.ascontiguousarray(pixels)
 
 
 def write_image(path: PathLike, image: npt.ArrayLike, *, jpeg_quality: int = 95) -> None:

@@ -213,21 +213,9 @@ def load_capture(folder: str | Path, sequence: PatternSequence | None = None, *,
 
 def _read_frame(path: Path) -> np.ndarray:
     """One frame as stored: (H, W) or (H, W, 3|4) BGR(A), uint8 or uint16."""
-    if path.suffix.lower() != ".png":
-        from asbuilt.io import read_image
+    from asbuilt.io import read_image
 
-        return read_image(path, mode="unchanged")
-    import cv2
-
-    try:
-        data = np.fromfile(path, dtype=np.uint8)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the frame ({exc.strerror or exc})") from None
-    frame = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if frame is None:
-        raise InputError(f"{path}: not a readable PNG image (truncated or corrupt)",
-                         hint="copy or capture the frame again")
-    return np.asarray(frame)
+    return read_image(path, mode="unchanged")
 
 
 class FrameSource(Protocol):
