@@ -152,6 +152,24 @@ def test_without_perspective_correction_the_views_disagree(
     assert any("disagree" in w for w in model.warnings)
 
 
+def test_a_wrong_camera_model_falls_back_to_no_correction(
+        bracket: tuple[Path, dict[str, Path], Any, Path, int], tmp_path: Path) -> None:
+    from asbuilt.geometry.camera import CameraIntrinsics
+    from asbuilt.pipelines.measure import ReferenceSpec
+    from asbuilt.pipelines.reverse import reverse_views
+
+    folder, photos, _, _, _ = bracket
+    true = CameraIntrinsics.from_dict(json.loads((folder / "camera.json").read_text())["camera"])
+    wide = CameraIntrinsics(true.K * np.array([[0.3], [0.3], [1.0]]), true.dist, true.width, true.height)
+    (tmp_path / "wide.json").write_text(json.dumps({"camera": wide.to_dict()}))
+    spec = ReferenceSpec("circle", diameter_mm=6.0, source="circle:6")
+    flat, _ = reverse_views(photos, spec, calibration=folder / "camera.json", passes=0)
+    model, _ = reverse_views(photos, spec, calibration=tmp_path / "wide.json")
+    # a 3x too wide field of view over-corrects; the views would disagree more than uncorrected
+    assert any("perspective correction made the views disagree more" in w for w in model.warnings)
+    np.testing.assert_allclose(model.solid["size_mm"], flat.solid["size_mm"], rtol=0.02)
+
+
 def test_plate_uniform_section_extruded(tmp_path: Path) -> None:
     from asbuilt.io import read_cad
 

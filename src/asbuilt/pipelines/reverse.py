@@ -293,6 +293,17 @@ def _extents(measured: Any, name: str) -> dict[str, tuple[float, float]]:
     return {u: (float(lo[0]), float(hi[0])), v: (float(lo[1]), float(hi[1]))}
 
 
+def _disagreement(state: Mapping[str, tuple[Any, float, np.ndarray]], names: list[str]) -> float:
+    """Largest relative difference between two views' sizes of the part along a shared axis."""
+    extents = {n: _extents(state[n][0], n) for n in names}
+    worst = 0.0
+    for axis in ("x", "y", "z"):
+        seen = [e[axis][1] - e[axis][0] for e in extents.values() if axis in e]
+        if len(seen) >= 2:
+            worst = max(worst, (max(seen) - min(seen)) / max(seen))
+    return worst
+
+
 def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: str | Path | None = None,
                   mode: str = "auto", tolerance_mm: float | None = None, passes: int = 3,
                   roi: tuple[int, int, int, int] | None = None,
@@ -346,6 +357,7 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
         n: _fit_view(n, measured_photos[n], index[n], None, tolerance_mm) for n in names}
     depth_range = {n: (0.0, 0.0) for n in names}
     heights: dict[str, Any] = {n: None for n in names}
+    flat = state
     for _ in range(passes):
         rings = {n: _polygon_ring(state[n][0]) for n in names}
         new = {}
@@ -354,6 +366,15 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
             heights[n], depth_range[n] = _heights(n, measured_photos[n], index[n], rotation, offset, rings)
             new[n] = _fit_view(n, measured_photos[n], index[n], heights[n], tolerance_mm)
         state = new
+    if passes and _disagreement(state, names) > max(_disagreement(flat, names), _CONSISTENT_REL):
+        # the correction drove the views apart: the camera model behind it is wrong (without --calibration a
+        # 55° field of view is assumed; a telephoto lens sees far less perspective)
+        warnings.append("the perspective correction made the views disagree more than without it ("
+                        f"{100 * _disagreement(state, names):.1f} % against {100 * _disagreement(flat, names):.1f} %"
+                        "): it was not applied; give --calibration (the camera's intrinsics) to correct it")
+        state = flat
+        heights = {n: None for n in names}
+        depth_range = {n: (0.0, 0.0) for n in names}
     views: dict[str, ViewResult] = {}
     for n in names:
         obj, rotation, offset = state[n]
