@@ -111,15 +111,7 @@ def read_image(path: PathLike, *, mode: ImageMode = "color") -> np.ndarray:
             hint="copy or export the image again",
         ) from None
 
-    import cv2
-
-    # Grey is converted here with cvtColor, not by the decoder: libpng's and libjpeg's own grey
-    # conversions differ from OpenCV's luma by up to 1 level, and differently per format.
-    flags = (cv2.IMREAD_UNCHANGED if mode == "unchanged" else cv2.IMREAD_COLOR) | cv2.IMREAD_IGNORE_ORIENTATION
-    with engine_errors(p, "image"):
-        pixels = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
-        if pixels is not None and mode == "gray":
-            pixels = cv2.cvtColor(pixels, cv2.COLOR_BGR2GRAY)
+    pixels = _opencv_decode(p, data, mode)
     if pixels is None:
         raise InputError(f"{p.name}: OpenCV cannot decode this {kind} image", hint="convert it to PNG")
     if orientation != 1:
@@ -136,17 +128,25 @@ def _decode_png(p: Path, data: bytes, mode: ImageMode) -> np.ndarray:
     Pillow's check-decode is skipped for these: libpng itself rejects truncated and corrupt data
     (CRC and zlib errors), and decoding once halves the time of reading a structured-light capture.
     """
+    pixels = _opencv_decode(p, data, mode)
+    if pixels is None:
+        raise InputError(f"{p.name}: the image is truncated or corrupt (libpng could not decode it)",
+                         hint="copy or export the image again")
+    return np.ascontiguousarray(pixels)
+
+
+def _opencv_decode(p: Path, data: bytes, mode: ImageMode) -> np.ndarray | None:
+    """The file's bytes decoded by OpenCV in ``mode`` (EXIF orientation not applied); None if it cannot."""
     import cv2
 
+    # Grey is converted here with cvtColor, not by the decoder: libpng's and libjpeg's own grey
+    # conversions differ from OpenCV's luma by up to 1 level, and differently per format.
     flags = (cv2.IMREAD_UNCHANGED if mode == "unchanged" else cv2.IMREAD_COLOR) | cv2.IMREAD_IGNORE_ORIENTATION
     with engine_errors(p, "image"):
         pixels = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
         if pixels is not None and mode == "gray":
             pixels = cv2.cvtColor(pixels, cv2.COLOR_BGR2GRAY)
-    if pixels is None:
-        raise InputError(f"{p.name}: the image is truncated or corrupt (libpng could not decode it)",
-                         hint="copy or export the image again")
-    return np.ascontiguousarray(pixels)
+    return pixels
 
 
 def write_image(path: PathLike, image: npt.ArrayLike, *, jpeg_quality: int = 95) -> None:
