@@ -376,21 +376,11 @@ def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brigh
         The edge was found with enough contrast inside the window.
     """
     pts, nrm = _oriented_ring(contour_px, spacing_px, 1.5, inside_mask)
-    step = 0.25
-    plateau = max(2, round(1.0 / step))
-    offsets = np.arange(-search_px, search_px + step / 2, step)
-    shift, _contrast, _ = _crossings(_profiles(channel, pts, nrm, offsets), offsets, plateau, min_contrast)
-    ok = np.isfinite(shift) & (np.abs(np.nan_to_num(shift)) < search_px - 1.0)
-    pts = pts + np.where(ok, shift, 0.0)[:, None] * nrm
-    # second pass, centred on the first estimate, shorter window
-    fine = min(search_px, 3.0)
-    offsets2 = np.arange(-fine, fine + step / 2, step)
-    shift2, contrast2, _ = _crossings(_profiles(channel, pts, nrm, offsets2), offsets2, plateau, min_contrast)
-    ok2 = ok & np.isfinite(shift2) & (np.abs(np.nan_to_num(shift2)) < 1.0)
-    pts = pts + np.where(ok2, shift2, 0.0)[:, None] * nrm
+    pts, ok, contrast = _crossing_twice(channel, pts, nrm, search_px=search_px, fine_px=3.0, margin_px=1.0,
+                                        min_contrast=min_contrast)
     if outward_is_brighter is not None:
-        ok2 &= (contrast2 > 0) == outward_is_brighter
-    return pts, nrm, ok2
+        ok &= (contrast > 0) == outward_is_brighter
+    return pts, nrm, ok
 
 
 def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: np.ndarray | None = None,
@@ -443,17 +433,30 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
 def edge_points_along(channel: np.ndarray, points: np.ndarray, normals: np.ndarray, *, search_px: float = 3.0,
                       min_contrast: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
     """Move points onto the edge along given unit normals (two passes as :func:`refine_ring`); (points, ok)."""
+    pts, ok, _ = _crossing_twice(channel, points, normals, search_px=search_px, fine_px=2.5, margin_px=0.75,
+                                 min_contrast=min_contrast)
+    return pts, ok
+
+
+def _crossing_twice(channel: np.ndarray, points: np.ndarray, normals: np.ndarray, *, search_px: float,
+                    fine_px: float, margin_px: float, min_contrast: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Half-level crossings along the normals, then again in a shorter window centred on the first.
+
+    A first crossing must lie ``margin_px`` inside the ±``search_px`` window, the second within 1 px of
+    the first. Returns the moved points (M, 2), ok (M,) bool and the second pass's signed contrast (M,).
+    """
     step = 0.25
     plateau = max(2, round(1.0 / step))
     offsets = np.arange(-search_px, search_px + step / 2, step)
     shift, _, _ = _crossings(_profiles(channel, points, normals, offsets), offsets, plateau, min_contrast)
-    ok = np.isfinite(shift) & (np.abs(np.nan_to_num(shift)) < search_px - 0.75)
+    ok = np.isfinite(shift) & (np.abs(np.nan_to_num(shift)) < search_px - margin_px)
     pts = points + np.where(ok, shift, 0.0)[:, None] * normals
-    fine = min(search_px, 2.5)
+    fine = min(search_px, fine_px)
     offsets2 = np.arange(-fine, fine + step / 2, step)
-    shift2, _, _ = _crossings(_profiles(channel, pts, normals, offsets2), offsets2, plateau, min_contrast)
+    shift2, contrast2, _ = _crossings(_profiles(channel, pts, normals, offsets2), offsets2, plateau, min_contrast)
     ok &= np.isfinite(shift2) & (np.abs(np.nan_to_num(shift2)) < 1.0)
-    return pts + np.where(ok, shift2, 0.0)[:, None] * normals, ok
+    return pts + np.where(ok, shift2, 0.0)[:, None] * normals, ok, contrast2
 
 
 def edge_sigma_px(channel: np.ndarray, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
