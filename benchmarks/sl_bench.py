@@ -184,7 +184,7 @@ def _board_calibration(camera: Any, projector: Any, sequence: Any) -> tuple[Any,
         cap, _ = _render(scene, camera, projector, sequence, 100 + i)
         captures.append(cap)
     t = time.perf_counter()
-    calib = calibrate_procam(captures, BoardSpec.parse("checker:9x7:18"))
+    calib = calibrate_procam(captures, BoardSpec.parse("checker:10x8:18"))
     seconds = time.perf_counter() - t
     truth = projector.cam_from_world @ camera.cam_from_world.inverse()
     base = float(np.linalg.norm(truth.inverse().translation_mm))

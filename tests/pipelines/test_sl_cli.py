@@ -164,7 +164,7 @@ def test_calibrate_command_writes_calib_json(tmp_path: Path) -> None:
             write_image(folder / entry.capture, image)
         folders.append(str(folder))
     calib = tmp_path / "calib.json"
-    assert run(["-q", "sl", "calibrate", *folders, "--board", "checker:7x5:18", "--out", str(calib)]) == 0
+    assert run(["-q", "sl", "calibrate", *folders, "--board", "checker:8x6:18", "--out", str(calib)]) == 0
     data = json.loads(calib.read_text())
     assert data["schema"] == "asbuilt.sl.calibration/1"
     assert set(data["rms_px"]) == {"camera", "projector", "stereo"} and max(data["rms_px"].values()) < 0.2
@@ -172,7 +172,7 @@ def test_calibrate_command_writes_calib_json(tmp_path: Path) -> None:
     assert data["camera"]["size"] == [320, 240] and data["projector"]["size"] == [256, 160]
     assert abs(data["baseline_mm"] - 120.0) < 1.0
     assert data["info"]["provenance"]["inputs"]["patterns/0"]["sha256"]
-    assert run(["-q", "sl", "calibrate", *folders[:2], "--board", "checker:9x7:18", "--out",
+    assert run(["-q", "sl", "calibrate", *folders[:2], "--board", "checker:10x8:18", "--out",
                 str(tmp_path / "c2.json")]) == DetectionError.exit_code
     assert not (tmp_path / "c2.json").exists()
 

@@ -26,7 +26,7 @@ def board_views(rigs):  # type: ignore[no-untyped-def]
 
 def test_rendered_board_calibration_matches_the_truth(board_views) -> None:  # type: ignore[no-untyped-def]
     camera, projector, _, captures = board_views
-    calib = calibrate_procam(captures, BoardSpec.parse("checker:7x5:18"))
+    calib = calibrate_procam(captures, BoardSpec.parse("checker:8x6:18"))
     # the issue's target for rendered views; at 320x240 the corners are ~22 px apart
     assert calib.rms_px["camera"] < 0.1 and calib.rms_px["projector"] < 0.1 and calib.rms_px["stereo"] < 0.1
     truth = projector.cam_from_world @ camera.cam_from_world.inverse()
@@ -44,7 +44,7 @@ def test_local_homographies_find_projector_corners(board_views) -> None:  # type
     from asbuilt.scan.structured_light.calibrate import detect_board
 
     _, projector, setups, captures = board_views
-    found = detect_board(captures[0].image("white"), BoardSpec.parse("checker:7x5:18"))
+    found = detect_board(captures[0].image("white"), BoardSpec.parse("checker:8x6:18"))
     assert found is not None
     cam_px, _ = found
     decoded = decode_capture(captures[0])
@@ -63,11 +63,11 @@ def test_local_homographies_find_projector_corners(board_views) -> None:  # type
 def test_board_errors(board_views) -> None:  # type: ignore[no-untyped-def]
     _, _, _, captures = board_views
     with pytest.raises(DetectionError, match="not in: view 0") as info:
-        calibrate_procam(captures[:2], BoardSpec.parse("checker:9x7:18"))
-    assert "inner corners" in (info.value.hint or "")
+        calibrate_procam(captures[:2], BoardSpec.parse("checker:10x8:18"))
+    assert "counts squares" in (info.value.hint or "")
     with pytest.raises(InputError, match="at least two board poses"):
-        calibrate_procam(captures[:1], BoardSpec.parse("checker:7x5:18"))
-    for bad in ("checker:7:18", "chess:7x5:18", "checker:7x5:-1", "charuco:5x7:30:40"):
+        calibrate_procam(captures[:1], BoardSpec.parse("checker:8x6:18"))
+    for bad in ("checker:7:18", "chess:7x5:18", "checker:8x6:-1", "charuco:5x7:30:40"):
         with pytest.raises(InputError, match="board"):
             BoardSpec.parse(bad)
     assert BoardSpec.parse("charuco:5x7:30:22").to_string() == "charuco:5x7:30:22:DICT_4X4_50"
@@ -75,7 +75,7 @@ def test_board_errors(board_views) -> None:  # type: ignore[no-untyped-def]
 
 @pytest.mark.data
 def test_real_procam_captures_against_the_reference(shared_data: Path) -> None:
-    """kamino410/procam-calibration, 2 of the author's 5 board poses (9x7 inner corners, 75-unit squares)."""
+    """kamino410/procam-calibration, 2 of the author's 5 board poses (10x8 squares of 75 units)."""
     import cv2
 
     from asbuilt.scan.structured_light.triangulate import pixel_rays
@@ -86,7 +86,7 @@ def test_real_procam_captures_against_the_reference(shared_data: Path) -> None:
     seq = opencv_graycode_sequence(1024, 768)
     captures = [load_capture(root / f"capture_{i}", seq, check_extra=False) for i in (0, 1)]
     options = DecodeOptions(min_contrast=40 / 255)  # the author's black threshold
-    board = BoardSpec.parse("checker:9x7:75")
+    board = BoardSpec.parse("checker:10x8:75")
     calib = calibrate_procam(captures, board, decode_options=options)
     ref = cv2.FileStorage(str(root / "calibration_result.xml"), cv2.FILE_STORAGE_READ)
     ref_camera = ref.getNode("cam_int").mat()
@@ -115,3 +115,15 @@ def test_real_procam_captures_against_the_reference(shared_data: Path) -> None:
         spacing = np.concatenate([np.linalg.norm(np.diff(X, axis=1), axis=2).ravel(),
                                   np.linalg.norm(np.diff(X, axis=0), axis=2).ravel()])
         assert abs(spacing.mean() - 75.0) < 0.3 and spacing.std() < 0.6
+
+
+def test_board_string_means_the_same_board_as_for_camera_calibration() -> None:
+    """One board, one spec string: ``asbuilt sl calibrate`` and ``asbuilt calibrate camera`` count squares."""
+    from asbuilt.calibrate.board import BoardSpec as CameraBoard
+
+    sl = BoardSpec.parse("checker:10x7:25")
+    camera = CameraBoard.parse("checker:10x7:25")
+    assert sl.size == (9, 6) and camera.squares == (10, 7)  # OpenCV's inner-corner pattern of that board
+    assert sl.to_string() == "checker:10x7:25"
+    with pytest.raises(InputError, match="3x3 squares"):
+        BoardSpec.parse("checker:2x5:25")

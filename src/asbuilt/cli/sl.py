@@ -2,7 +2,7 @@
 
     asbuilt sl patterns --projector 1280x800 --kind graycode+phase --out patterns/
     asbuilt sl capture --camera 0 --patterns patterns/ --out capture/
-    asbuilt sl calibrate board_view_1/ board_view_2/ ... --board checker:9x6:25 --out calib.json
+    asbuilt sl calibrate board_view_1/ board_view_2/ ... --board checker:10x7:25 --out calib.json
     asbuilt sl reconstruct capture/ --calibration calib.json --out scan/
 """
 
@@ -103,8 +103,8 @@ def reconstruct_command(
 @sl_app.command("calibrate")
 def calibrate_command(
     captures: Annotated[list[Path], typer.Argument(help="Capture folders of the board, one per pose (>= 2).")],
-    board: Annotated[str, typer.Option("--board", help="checker:COLSxROWS:SQUARE_MM (inner corners) or "
-                                       "charuco:COLSxROWS:SQUARE_MM:MARKER_MM[:DICT] (squares).")],
+    board: Annotated[str, typer.Option("--board", help="checker:COLSxROWS:SQUARE_MM or "
+                                       "charuco:COLSxROWS:SQUARE_MM:MARKER_MM[:DICT]; COLSxROWS counts squares.")],
     out: Annotated[Path, typer.Option("--out", help="calib.json to write.")] = Path("calib.json"),
     patterns: Annotated[Path | None, typer.Option("--patterns", help="patterns.json, when the folders have "
                                                    "none.")] = None,

@@ -13,8 +13,9 @@ For each board pose the user captures the usual pattern sequence while a printed
 3. ``cv2.calibrateCamera`` for the camera and, with the projector corners, for the projector (an
    inverse camera), then ``cv2.stereoCalibrate`` with both intrinsics fixed for ``projector_from_camera``.
 
-The board spec is a string: ``checker:COLSxROWS:SQUARE_MM`` counts *inner* corners (OpenCV's
-pattern size), ``charuco:COLSxROWS:SQUARE_MM:MARKER_MM[:DICT]`` counts *squares*.
+The board spec is a string, as for ``asbuilt calibrate camera``: ``checker:COLSxROWS:SQUARE_MM`` and
+``charuco:COLSxROWS:SQUARE_MM:MARKER_MM[:DICT]`` both count *squares* (a 10 x 7 checkerboard has
+OpenCV's 9 x 6 inner-corner pattern size, kept in :attr:`BoardSpec.size`).
 """
 
 from __future__ import annotations
@@ -62,29 +63,36 @@ class BoardSpec:
 
     @classmethod
     def parse(cls, text: str) -> BoardSpec:
-        """``checker:9x6:25`` or ``charuco:7x5:30:22[:DICT_4X4_50]``."""
+        """``checker:10x7:25`` or ``charuco:7x5:30:22[:DICT_4X4_50]``: COLSxROWS counts squares for both.
+
+        The same convention as ``asbuilt calibrate camera --board`` (:class:`asbuilt.calibrate.board.BoardSpec`):
+        one board, one spec string; a checkerboard of 10 x 7 squares has 9 x 6 inner corners.
+        """
         parts = str(text).strip().split(":")
         try:
             kind = parts[0].lower()
             cols, rows = (int(v) for v in parts[1].lower().split("x"))
             square = float(parts[2])
             if kind == "checker" and len(parts) == 3:
-                spec = cls("checker", (cols, rows), square)
+                spec = cls("checker", (cols - 1, rows - 1), square)
             elif kind == "charuco" and len(parts) in (4, 5):
                 spec = cls("charuco", (cols, rows), square, float(parts[3]), parts[4] if len(parts) == 5 else
                            "DICT_4X4_50")
             else:
                 raise ValueError(text)
         except (IndexError, ValueError):
-            raise InputError(f"board {text!r}: expected checker:COLSxROWS:SQUARE_MM (inner corners) or "
-                             "charuco:COLSxROWS:SQUARE_MM:MARKER_MM[:DICT] (squares)",
-                             hint="e.g. --board checker:9x6:25") from None
-        if min(spec.size) < 2 or spec.square_mm <= 0 or (kind == "charuco" and not 0 < spec.marker_mm < square):
-            raise InputError(f"board {text!r}: need at least 2x2, a positive square and marker < square")
+            raise InputError(f"board {text!r}: expected checker:COLSxROWS:SQUARE_MM or "
+                             "charuco:COLSxROWS:SQUARE_MM:MARKER_MM[:DICT] (COLSxROWS counts squares)",
+                             hint="e.g. --board checker:10x7:25") from None
+        squares = (spec.size[0] + 1, spec.size[1] + 1) if kind == "checker" else spec.size
+        if min(squares) < 3 or spec.square_mm <= 0 or (kind == "charuco" and not 0 < spec.marker_mm < square):
+            raise InputError(f"board {text!r}: need at least 3x3 squares, a positive square and marker < square")
         return spec
 
     def to_string(self) -> str:
-        base = f"{self.kind}:{self.size[0]}x{self.size[1]}:{self.square_mm:g}"
+        """The spec string (squares, as :meth:`parse` reads it)."""
+        cols, rows = (self.size[0] + 1, self.size[1] + 1) if self.kind == "checker" else self.size
+        base = f"{self.kind}:{cols}x{rows}:{self.square_mm:g}"
         return base if self.kind == "checker" else f"{base}:{self.marker_mm:g}:{self.dictionary}"
 
     def object_points(self) -> np.ndarray:
@@ -276,7 +284,7 @@ def calibrate_procam(
     if len(views) < 2:
         raise DetectionError(f"the board {board.to_string()} was usable in {len(views)} view(s); not in: "
                              f"{', '.join(missing)}",
-                             hint="check the board spec (inner corners for checker), that the whole board is in "
+                             hint="check the board spec (COLSxROWS counts squares), that the whole board is in "
                                   "view and lit by the projector")
     obj_pts = [v.object_mm.astype(np.float32) for v in views]
     cam_pts = [v.camera_px.astype(np.float32).reshape(-1, 1, 2) for v in views]
