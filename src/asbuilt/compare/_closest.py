@@ -24,7 +24,7 @@ import numpy as np
 from asbuilt.errors import InputError
 from asbuilt.geometry.mesh import Mesh
 
-__all__ = ["FEATURE_NAMES", "MeshHits", "MeshQuery", "closest_on_triangles"]
+__all__ = ["FEATURE_NAMES", "MeshHits", "MeshQuery", "closest_on_triangles", "unique_pairs"]
 
 # feature codes of the closest point on a triangle (a, b, c)
 INTERIOR = 0
@@ -100,6 +100,40 @@ def closest_on_triangles(
     return foot, feature
 
 
+def unique_pairs(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``np.unique(pairs, axis=0, return_inverse=True, return_counts=True)`` for non-negative int pairs.
+
+    Same answer, in the same (lexicographic) order, from a 1-D unique of ``a * width + b``: numpy sorts
+    rows as structured records, ~10x slower (0.3 s for the 340k edge slots of a 114k-triangle mesh).
+
+    Parameters
+    ----------
+    pairs : (K, 2) int64, values >= 0
+
+    Returns
+    -------
+    unique : (U, 2) int64, inverse : (K,) int64, counts : (U,) int64
+    """
+    pairs = np.asarray(pairs, dtype=np.int64)
+    width = int(pairs[:, 1].max()) + 1 if pairs.size else 1
+    keys, inverse, counts = np.unique(pairs[:, 0] * width + pairs[:, 1], return_inverse=True, return_counts=True)
+    return np.column_stack([keys // width, keys % width]), inverse.reshape(-1), counts
+
+
+def _unique_rows(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(values, axis=0, return_inverse=True)`` for (N, 3) float64 without NaN, by one lexsort.
+
+    Same rows in the same order; numpy's row-wise unique sorts structured records, several times slower.
+    """
+    order = np.lexsort(values.T[::-1])  # first column primary, as np.unique(axis=0)
+    ordered = values[order]
+    new = np.ones(len(order), dtype=bool)
+    new[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    inverse = np.empty(len(order), dtype=np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    return ordered[new], inverse
+
+
 def _unit_rows(v: np.ndarray) -> np.ndarray:
     length = np.linalg.norm(v, axis=1, keepdims=True)
     return np.divide(v, length, out=np.zeros_like(v), where=length > 0.0)
@@ -156,8 +190,7 @@ class MeshQuery:
         self.origin_mm = (lo + hi) / 2.0
         self.size_mm = float(np.linalg.norm(hi - lo))
         # weld by exact position (+0.0 turns -0.0 into 0.0 so that both weld)
-        unique, inverse = np.unique(mesh.vertices_mm + 0.0, axis=0, return_inverse=True)
-        inverse = inverse.reshape(-1)
+        unique, inverse = _unique_rows(mesh.vertices_mm + 0.0)
         self.vertices_c = unique - self.origin_mm  # centred float64 corners
         tri = inverse[mesh.faces]  # (F, 3) welded vertex indices
         self.tri = tri
@@ -175,8 +208,7 @@ class MeshQuery:
         # edges: ab, bc, ca of every triangle, keyed by their sorted welded vertex pair
         pairs = np.stack([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]], axis=1).reshape(-1, 2)
         key = np.sort(pairs, axis=1)
-        _, edge_index, edge_count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-        edge_index = edge_index.reshape(-1)
+        _, edge_index, edge_count = unique_pairs(key)
         self.tri_edges = edge_index.reshape(n_faces, 3)  # edge id of ab, bc, ca
         self.edge_face_count = edge_count
         face_of_slot = np.repeat(np.arange(n_faces), 3)

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from asbuilt.compare._closest import MeshHits, MeshQuery
+from asbuilt.compare._closest import MeshHits, MeshQuery, unique_pairs
 
 __all__ = ["SURFACE_KINDS", "ExactFaces", "describe_faces"]
 
@@ -274,7 +274,7 @@ class ExactFaces:
         vertex_boundary[ends[self.tri_edge_boundary].reshape(-1)] = True
         self.tri_vertex_boundary = vertex_boundary[q.tri]  # (F, 3)
         # B-rep faces around each vertex (CSR), the candidates of the OCCT path
-        pairs = np.unique(np.column_stack([q.tri.reshape(-1), slot_face]), axis=0)
+        pairs = unique_pairs(np.column_stack([q.tri.reshape(-1), slot_face]))[0]
         self._ring_start = np.searchsorted(pairs[:, 0], np.arange(n_vertices + 1))
         self._ring_faces = pairs[:, 1]
         # other analytic B-rep faces touching each triangle's corners: the faces that may be nearer
@@ -287,7 +287,7 @@ class ExactFaces:
         neighbour = self._ring_faces[starts + within]
         analytic = np.array([a is not None for a in self.analytic] + [False], dtype=bool)
         keep = (neighbour != self.face_ids[owner]) & analytic[neighbour]
-        pairs = np.unique(np.column_stack([owner[keep], neighbour[keep]]), axis=0)
+        pairs = unique_pairs(np.column_stack([owner[keep], neighbour[keep]]))[0]
         rank = np.arange(pairs.shape[0]) - np.searchsorted(pairs[:, 0], pairs[:, 0])
         width = int(rank.max()) + 1 if rank.size else 0
         self.tri_neighbours = np.full((n_faces, width), -1, dtype=np.int64)
@@ -473,8 +473,8 @@ class ExactFaces:
         row = np.repeat(np.repeat(np.arange(m), 3), counts)
         within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
         face = self._ring_faces[np.repeat(self._ring_start[corner], counts) + within]
-        pairs = np.unique(np.column_stack([np.concatenate([np.arange(m), row]),
-                                           np.concatenate([self.face_ids[tri], face])]), axis=0)
+        pairs = unique_pairs(np.column_stack([np.concatenate([np.arange(m), row]),
+                                              np.concatenate([self.face_ids[tri], face])]))[0]
         row, face = pairs[:, 0], pairs[:, 1]
         foot = np.full((row.shape[0], 3), np.nan)
         d = np.full(row.shape[0], np.nan)

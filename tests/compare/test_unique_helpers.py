@@ -1,0 +1,28 @@
+"""The fast row-wise uniques of the mesh preparation give numpy's answer, in numpy's order."""
+
+import numpy as np
+
+from asbuilt.compare._closest import _unique_rows, unique_pairs
+
+
+def test_unique_pairs_matches_numpy(rng):
+    pairs = rng.integers(0, 40, (2000, 2))
+    unique, inverse, counts = unique_pairs(pairs)
+    expected, expected_inverse, expected_counts = np.unique(pairs, axis=0, return_inverse=True, return_counts=True)
+    np.testing.assert_array_equal(unique, expected)
+    np.testing.assert_array_equal(inverse, expected_inverse.reshape(-1))
+    np.testing.assert_array_equal(counts, expected_counts)
+
+
+def test_unique_pairs_empty():
+    unique, inverse, counts = unique_pairs(np.zeros((0, 2), dtype=np.int64))
+    assert unique.shape == (0, 2) and inverse.shape == (0,) and counts.shape == (0,)
+
+
+def test_unique_rows_matches_numpy(rng):
+    values = rng.integers(-3, 4, (2000, 3)) * 0.25 + 0.0
+    values[:5] = [-0.0, 0.0, 1.0]  # -0.0 + 0.0 is 0.0: these five weld
+    unique, inverse = _unique_rows(values + 0.0)
+    expected, expected_inverse = np.unique(values + 0.0, axis=0, return_inverse=True)
+    np.testing.assert_array_equal(unique, expected)
+    np.testing.assert_array_equal(inverse, expected_inverse.reshape(-1))
