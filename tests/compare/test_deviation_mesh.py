@@ -272,7 +272,7 @@ def test_sliver_fan_is_measured_exactly(rng: np.random.Generator) -> None:
     np.testing.assert_allclose(result.distance_mm, points[:, 2], rtol=0.0, atol=1e-9 * 150.0)
     # without the walk: the float64 distance on the triangle Open3D names
     query = MeshQuery(mesh)
-    answer = query._get_scene().compute_closest_points(
+    answer = query._scene.compute_closest_points(
         o3d.core.Tensor((points - query.origin_mm).astype(np.float32)))
     named = query._scene_ids[answer["primitive_ids"].numpy().astype(np.int64)]
     corners = query.vertices_c[query.tri[named]]

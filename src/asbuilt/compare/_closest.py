@@ -233,21 +233,22 @@ class MeshQuery:
         self.edge_tris[two, 1] = face_of_slot[slot_order[first[two] + 1]]
         self._valid = valid
         self._scene_ids = np.flatnonzero(valid)
-        self._scene: Any = None
+        self._scene = self._build_scene()
 
-    def _get_scene(self) -> Any:
-        if self._scene is None:
-            import open3d as o3d
+    def _build_scene(self) -> Any:
+        """Open3D's ``RaycastingScene`` of the valid triangles, its search structure built (one query)."""
+        import open3d as o3d
 
-            tensor: Any = o3d.core.Tensor  # its stubs do not know numpy arrays
-            scene = o3d.t.geometry.RaycastingScene()
-            # float32 in the centred frame (see the module notes); zero-area triangles left out
-            scene.add_triangles(
-                tensor(np.asarray(self.vertices_c, dtype=np.float32)),
-                tensor(np.asarray(self.tri[self._scene_ids], dtype=np.uint32)),
-            )
-            self._scene = scene
-        return self._scene
+        tensor: Any = o3d.core.Tensor  # its stubs do not know numpy arrays
+        scene = o3d.t.geometry.RaycastingScene()
+        # float32 in the centred frame (see the module notes); zero-area triangles left out
+        scene.add_triangles(
+            tensor(np.asarray(self.vertices_c, dtype=np.float32)),
+            tensor(np.asarray(self.tri[self._scene_ids], dtype=np.uint32)),
+        )
+        # Open3D builds the BVH at the first query: here, so that the preparation is all in the constructor
+        scene.compute_closest_points(tensor(np.zeros((1, 3), dtype=np.float32)))
+        return scene
 
     def closest(self, points_mm: np.ndarray) -> MeshHits:
         """Signed closest points of (M, 3) finite float64 queries in the mesh's frame (mm)."""
@@ -255,7 +256,7 @@ class MeshQuery:
 
         tensor: Any = o3d.core.Tensor
         q = points_mm - self.origin_mm
-        answer = self._get_scene().compute_closest_points(tensor(np.asarray(q, dtype=np.float32)))
+        answer = self._scene.compute_closest_points(tensor(np.asarray(q, dtype=np.float32)))
         tri_id = self._scene_ids[answer["primitive_ids"].numpy().astype(np.int64)]
         corners = self.vertices_c[self.tri[tri_id]]  # (M, 3, 3)
         foot, feature = closest_on_triangles(q, corners[:, 0], corners[:, 1], corners[:, 2])

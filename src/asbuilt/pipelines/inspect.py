@@ -12,7 +12,8 @@ import logging
 import math
 import time
 import warnings as warnings_module
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,10 @@ log = logging.getLogger(__name__)
 CAD_EXACT_FORMATS = (".step", ".stp", ".iges", ".igs")
 _MESH_ONLY_FORMATS = (".stl", ".obj", ".off", ".3mf", ".glb", ".gltf")
 _STEPS = ("reading", "clean-up", "alignment", "deviations", "coverage", "statistics")
+#: scans at least this large are cleaned up in a second process while this one reads and prepares an
+#: exact CAD (STEP/IGES: ~2 s of OCCT work at 100k triangles); a smaller clean-up would not outlast the
+#: ~0.7 s it takes to start that process
+BACKGROUND_CLEANUP_POINTS = 200_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,6 +78,29 @@ def _read_cad(path: Path, units: str | None, chordal_tolerance_mm: float) -> tup
     if len(mesh.faces) == 0:
         raise InputError(f"{path.name}: the CAD mesh has no triangles", hint="give the nominal as STEP or a mesh")
     return mesh, mesh
+
+
+@contextmanager
+def _cleanup_running(points_mm: np.ndarray, *, background: bool, **options: Any) -> Iterator[Callable[[], Any]]:
+    """Start :func:`asbuilt.segment.clean_scan` on ``points_mm`` (N, 3) mm; yield a call that returns its result.
+
+    With ``background`` the clean-up runs in a second process from the start
+    (:class:`~asbuilt.pipelines._worker.BackgroundCall`), so that it overlaps what the caller does
+    meanwhile: reading the CAD with OCCT, whose calls hold the GIL. Else it runs here when the result
+    is asked for. Both give the same result for the same ``options`` (the rng included).
+    """
+    from asbuilt.segment import clean_scan
+
+    if not background:
+        yield lambda: clean_scan(points_mm, **options)
+        return
+    from asbuilt.pipelines._worker import BackgroundCall
+
+    call = BackgroundCall(clean_scan, points_mm, **options)
+    try:
+        yield call.result
+    finally:
+        call.close()
 
 
 def _check_relative_size(scan: PointCloud, cad: Mesh, scan_name: str, cad_name: str) -> str | None:
@@ -142,6 +170,13 @@ def inspect_scan(
     rng : Generator, int or None
         Randomness of the alignment and sampling (default seeded: the same inputs give the same result).
     progress : callable(done, total), optional
+
+    Notes
+    -----
+    ``provenance.timings_s`` holds the wall time of each step in turn. A scan of at least
+    ``BACKGROUND_CLEANUP_POINTS`` points against a STEP/IGES nominal is cleaned up in a second process
+    while the CAD is read and prepared for distances (both in ``reading``); ``clean-up`` is then the
+    wait for it beyond that.
     """
     from asbuilt.compare import (
         NominalSurface,
@@ -153,7 +188,7 @@ def inspect_scan(
     from asbuilt.register import align_scan_to_cad
     from asbuilt.report.models import InspectionModel
     from asbuilt.report.provenance import provenance
-    from asbuilt.segment import clean_scan, stray_point_mask
+    from asbuilt.segment import stray_point_mask
 
     start = time.perf_counter()
     timings: dict[str, float] = {}
@@ -171,16 +206,21 @@ def inspect_scan(
     with warnings_module.catch_warnings(record=True) as caught:
         warnings_module.simplefilter("always", AsbuiltWarning)
         scan = _read_scan(scan_path, units)
-        nominal, cad_mesh = _read_cad(cad_path, cad_units, chordal_tolerance_mm)
     if not scan.valid_mask.any():
         raise InputError(f"{scan_path.name}: the scan has no valid point (all NaN)", hint="check the scanner export")
-    warnings = [str(w.message) for w in caught if issubclass(w.category, AsbuiltWarning)]
-    size_warning = _check_relative_size(scan, cad_mesh, scan_path.name, cad_path.name)
-    if size_warning:
-        warnings.append(size_warning)
-    t = step("reading", t)
-
-    cleanup = clean_scan(scan.points_mm, remove_plane=remove_plane, crop=crop, rng=gen)
+    background = cad_path.suffix.lower() in CAD_EXACT_FORMATS and len(scan) >= BACKGROUND_CLEANUP_POINTS
+    with _cleanup_running(scan.points_mm, background=background, remove_plane=remove_plane, crop=crop,
+                          rng=gen.spawn(1)[0]) as cleaned:
+        with warnings_module.catch_warnings(record=True) as caught_cad:
+            warnings_module.simplefilter("always", AsbuiltWarning)
+            nominal, cad_mesh = _read_cad(cad_path, cad_units, chordal_tolerance_mm)
+        warnings = [str(w.message) for w in [*caught, *caught_cad] if issubclass(w.category, AsbuiltWarning)]
+        size_warning = _check_relative_size(scan, cad_mesh, scan_path.name, cad_path.name)
+        if size_warning:
+            warnings.append(size_warning)
+        surface = NominalSurface(nominal, exact=exact)
+        t = step("reading", t)
+        cleanup = cleaned()
     keep = cleanup.keep
     t = step("clean-up", t)
 
@@ -192,7 +232,6 @@ def inspect_scan(
     points_cad = cad_from_scan.apply(scan.points_mm)
     t = step("alignment", t)
 
-    surface = NominalSurface(nominal, exact=exact)
     query = np.where(keep[:, None], points_cad, np.nan)
     deviation = signed_distances(query, surface)
     # stray points near the surface pass the density test of the clean-up; among the points with
