@@ -135,3 +135,30 @@ def test_stray_run_of_edge_points_does_not_stand_out(where: float, rng: np.rando
     tab[100:160, 1] -= 1.2
     kept = [p.shape for p in measure_profile(tab, [], pixel_mm=0.1).primitives if isinstance(p.shape, Line2D)]
     assert any(abs(ln.length_mm - 18.0) < 0.5 and ln.start_mm[1] + ln.end_mm[1] < -1.0 for ln in kept)
+
+
+def test_rectangle_sides_sit_on_the_straight_edges_not_on_a_run_of_stray_points(rng: np.random.Generator) -> None:
+    """60 consecutive edge points (6 mm of a 120 mm side) located 2.5 px outside the part (a narrow shadow's
+    edge taken for the part's) are a primitive of their own and would widen the rectangle by 0.25 mm; the
+    side is placed on the straight edge. A feature standing out by more than 6 px stays in, and an arc's
+    apex (a stadium's round ends) still sets its side."""
+    px = 0.1
+    s = np.linspace(0, 1, 1200, endpoint=False)[:, None]
+    a, b, c, d = np.array([0, 0.0]), np.array([120.0, 0]), np.array([120.0, 80]), np.array([0, 80.0])
+    square = np.vstack([a + s * (b - a), b + s[::3] * (c - b), c + s * (d - c), d + s[::3] * (a - d)])
+    ring = square + rng.normal(0, 0.01, square.shape)
+    ring[300:360, 1] -= 0.25
+    m = measure_profile(ring, [], pixel_mm=px)
+    assert abs(m.bbox["width_mm"] - 120) < 0.01 and abs(m.bbox["height_mm"] - 80) < 0.01
+    assert abs(m.bbox["center_mm"][1] - 40) < 0.01
+    corners = np.array([[0, 0], [30, 0], [30, -1.2], [48, -1.2], [48, 0], [120, 0], [120, 80], [0, 80.0]])
+    tab = np.vstack([p + np.linspace(0, 1, max(2, round(np.linalg.norm(q - p) / px)), endpoint=False)[:, None] * (q - p)
+                     for p, q in zip(corners, np.roll(corners, -1, axis=0), strict=True)])
+    assert abs(measure_profile(tab, [], pixel_mm=px).bbox["height_mm"] - 81.2) < 0.02  # 12 px out: the part's
+    t = np.linspace(-math.pi / 2, math.pi / 2, 300)
+    stadium = np.vstack([np.column_stack([100 + 20 * np.cos(t), 20 * np.sin(t)]),
+                         np.column_stack([np.linspace(100, 0, 500, endpoint=False), np.full(500, 20.0)]),
+                         np.column_stack([-20 * np.cos(t), -20 * np.sin(t)]),
+                         np.column_stack([np.linspace(0, 100, 500, endpoint=False), np.full(500, -20.0)])])
+    m = measure_profile(stadium + rng.normal(0, 0.005, stadium.shape), [], pixel_mm=px)
+    assert abs(m.bbox["width_mm"] - 140) < 0.02 and abs(m.bbox["height_mm"] - 40) < 0.02

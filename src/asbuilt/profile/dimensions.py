@@ -2,9 +2,11 @@
 
 The minimum-area rectangle, area and perimeter are taken on the *fitted* profile (primitives
 sampled finely), not on the raw edge points, whose noise would inflate the perimeter and push the
-rectangle outwards. Uncertainties combine the fit (RMS residual over the square root of the number
-of points that determine the value) and the scale (``uncertainty_mm_per_px / mm_per_px`` times the
-value), in quadrature; they are standard (k = 1) uncertainties.
+rectangle outwards; then each side of the rectangle that runs along a straight edge is placed on the
+median of that edge's points (within 6 px of it), so that a run of stray edge points (a narrow shadow's
+edge taken for the part's over a few millimetres) does not widen it. Uncertainties combine the fit
+(RMS residual over the square root of the number of points that determine the value) and the
+scale (``uncertainty_mm_per_px / mm_per_px`` times the value), in quadrature; they are standard (k = 1) uncertainties.
 """
 
 from __future__ import annotations
@@ -85,10 +87,22 @@ def _ccw(ring: np.ndarray, ccw: bool) -> np.ndarray:
     return ring if (_signed_area(ring) > 0) == ccw else ring[::-1].copy()
 
 
-def _min_rect(points: np.ndarray) -> dict[str, Any]:
+def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm: float = 0.0,
+              min_support: float = 0.4) -> dict[str, Any]:
+    """The minimum-area rectangle of ``points`` (N, 2) mm, each side moved onto the straight edge along it.
+
+    The rectangle of the fitted profile is set by its outermost points, and a run of stray edge points
+    (a shadow's or a wall's edge taken for the part's over a few millimetres, up to ~4 px out) moves a
+    side by that much. Where the ``edge_points`` (the located outline, (M, 2) mm) within ``band_mm`` of
+    a side run along at least ``min_support`` of it, that side is a straight edge, and it is placed at
+    their median distance (taken again over the points within a third of the band of it); elsewhere (an
+    arc's apex, a corner, a feature standing out by more than the band) the outermost point sets it.
+    """
     from shapely import MultiPoint
 
     rect = np.asarray(MultiPoint(points).minimum_rotated_rectangle.exterior.coords)[:4]
+    if edge_points is not None and band_mm > 0.0:
+        rect = _sides_on_edges(rect, np.asarray(edge_points, dtype=np.float64), band_mm, min_support)
     e1, e2 = rect[1] - rect[0], rect[2] - rect[1]
     l1, l2 = float(np.linalg.norm(e1)), float(np.linalg.norm(e2))
     width_vec = e1 if l1 >= l2 else e2
@@ -99,6 +113,32 @@ def _min_rect(points: np.ndarray) -> dict[str, Any]:
         angle -= 180.0
     return {"width_mm": max(l1, l2), "height_mm": min(l1, l2), "center_mm": rect.mean(axis=0).tolist(),
             "angle_deg": angle, "corners_mm": rect.tolist()}
+
+
+def _sides_on_edges(rect: np.ndarray, edge_points: np.ndarray, band_mm: float, min_support: float) -> np.ndarray:
+    """Corners (4, 2) of ``rect`` after moving each side along its outward normal (see :func:`_min_rect`)."""
+    centre = rect.mean(axis=0)
+    u = (rect[1] - rect[0]) / max(float(np.linalg.norm(rect[1] - rect[0])), 1e-12)
+    v = np.array([-u[1], u[0]])
+    q = (edge_points - centre) @ np.column_stack([u, v])  # (M, 2) in the rectangle's axes
+    r = (rect - centre) @ np.column_stack([u, v])
+    bounds = [float(r[:, 0].min()), float(r[:, 0].max()), float(r[:, 1].min()), float(r[:, 1].max())]
+    for k, (axis, sign) in enumerate(((0, -1.0), (0, 1.0), (1, -1.0), (1, 1.0))):
+        depth = sign * q[:, axis]  # distance outwards along this side's normal
+        along = q[:, 1 - axis]
+        outer = sign * bounds[k]
+        near = depth >= outer - band_mm
+        if near.sum() < 10:
+            continue
+        side_len = bounds[3 - 2 * axis] - bounds[2 - 2 * axis]
+        level = float(np.median(depth[near]))
+        tight = near & (np.abs(depth - level) <= band_mm / 3.0)
+        if tight.sum() < 10 or np.ptp(along[tight]) < min_support * side_len:
+            continue
+        bounds[k] = sign * min(outer, float(np.median(depth[tight])))  # only ever inwards: onto the edge
+    x0, x1, y0, y1 = bounds
+    corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    return centre + corners @ np.vstack([u, v])
 
 
 def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.ndarray | None]], *,
@@ -180,7 +220,7 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
         poly = poly.buffer(0)
     area = float(poly.area)
     perimeter = float(sum(_length(p.shape) for p in prims))
-    bbox = _min_rect(fitted_ring)
+    bbox = _min_rect(fitted_ring, outline, band_mm=6.0 * float(pixel_mm))
     n_edge = max(1, len(outline) // 4)
     sig_edge = sigma / math.sqrt(n_edge)
     bbox["width_sigma_mm"] = math.hypot(math.sqrt(2.0) * sig_edge, bbox["width_mm"] * rel)
