@@ -296,8 +296,12 @@ class ExactFaces:
     def _near_boundary(self, tri: np.ndarray, foot_c: np.ndarray) -> np.ndarray:
         """(M,) bool: the mesh foot is within the margin of its patch's boundary (edge or vertex)."""
         q = self.query
-        corners = q.vertices_c[q.tri[tri]]  # (M, 3, 3)
         near = np.zeros(tri.shape[0], dtype=bool)
+        # only triangles with a boundary edge or corner can be near the boundary (most are inside a patch)
+        rows = np.flatnonzero(self.tri_edge_boundary[tri].any(axis=1) | self.tri_vertex_boundary[tri].any(axis=1))
+        tri, foot_c = tri[rows], foot_c[rows]
+        corners = q.vertices_c[q.tri[tri]]  # (R, 3, 3)
+        near_rows = np.zeros(rows.shape[0], dtype=bool)
         m2 = self.margin_mm**2
         for k in range(3):
             flagged = self.tri_edge_boundary[tri, k]
@@ -306,10 +310,11 @@ class ExactFaces:
                 ab = corners[flagged, (k + 1) % 3] - a
                 t = np.clip(_dot(foot_c[flagged] - a, ab) / np.maximum(_dot(ab, ab), 1e-300), 0.0, 1.0)
                 d2 = np.sum((foot_c[flagged] - a - t[:, None] * ab) ** 2, axis=1)
-                near[flagged] |= d2 <= m2
+                near_rows[flagged] |= d2 <= m2
             flagged = self.tri_vertex_boundary[tri, k]
             if flagged.any():
-                near[flagged] |= np.sum((foot_c[flagged] - corners[flagged, k]) ** 2, axis=1) <= m2
+                near_rows[flagged] |= np.sum((foot_c[flagged] - corners[flagged, k]) ** 2, axis=1) <= m2
+        near[rows] = near_rows
         return near
 
     # ------------------------------------------------------------------------------------------
@@ -431,22 +436,27 @@ class ExactFaces:
         # an adjacent face whose untrimmed surface is nearer than the own face: near the medial axis the
         # mesh's choice of face may be wrong by up to the chordal tolerance. Its foot on the patch: it is
         # the nearer face; clearly off the mesh: it is not a candidate; in between: ask OCCT.
+        # (each point has one neighbour per column k, so the faces of one column are checked in one query)
         neighbours = self.tri_neighbours[hits.triangle_id]
         for k in range(neighbours.shape[1]):
             candidates = np.flatnonzero(ok & (neighbours[:, k] >= 0))
+            nearer_rows, nearer_foot, nearer_d = [], [], []
             for index, rows in _groups(neighbours[candidates, k], candidates):
                 analytic = self.analytic[index]
                 assert analytic is not None  # neighbours are analytic by construction
                 foot_g, _, d_g = analytic.project(points_mm[rows])
                 d_g = d_g * self.sign[index]
                 nearer = np.abs(d_g) < np.abs(exact_d[rows])
-                rows, foot_g, d_g = rows[nearer], foot_g[nearer], d_g[nearer]
-                if not rows.size:
-                    continue
-                on, off = self._on_patch(foot_g, index)
-                exact_d[rows[on]] = d_g[on]
-                exact_foot[rows[on]] = foot_g[on]
-                ok[rows[~on & ~off]] = False
+                nearer_rows.append(rows[nearer])
+                nearer_foot.append(foot_g[nearer])
+                nearer_d.append(d_g[nearer])
+            if not nearer_rows or not sum(r.size for r in nearer_rows):
+                continue
+            rows, foot_g, d_g = np.concatenate(nearer_rows), np.concatenate(nearer_foot), np.concatenate(nearer_d)
+            on, off = self._on_patch(foot_g, neighbours[rows, k])
+            exact_d[rows[on]] = d_g[on]
+            exact_foot[rows[on]] = foot_g[on]
+            ok[rows[~on & ~off]] = False
         return ok
 
     def _project(self, index: int, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
