@@ -383,16 +383,36 @@ class VoxelGroups:
         group[index] = inverse
         return cls(sums / counts[:, None], group, keys, counts, span)
 
+    def _column(self, dx: int, dy: int) -> tuple[np.ndarray, np.ndarray]:
+        """For each voxel, where the column of cells (x+dx, y+dy, z-1..z+1) would start in ``keys``.
+
+        Returns ``(at, wanted)``, both (M,) int64: ``wanted`` is the key of cell (x+dx, y+dy, z-1), ``at``
+        its insertion index. The three cells of the column are consecutive keys, so the occupied ones are
+        at ``at``, ``at + 1``, ``at + 2`` at most: one search per column instead of one per cell.
+        """
+        sy, sz = int(self.span[1]), int(self.span[2])
+        wanted = self.keys + (dx * sy + dy) * sz - 1
+        return np.searchsorted(self.keys, wanted), wanted
+
+    def _matches(self, at: np.ndarray, wanted: np.ndarray, dz: int) -> tuple[np.ndarray, np.ndarray]:
+        """(hit (M,) bool, index (M,) int64): is cell ``wanted + 1 + dz`` occupied, and which voxel it is."""
+        target = wanted + 1 + dz
+        # the cell, if occupied, is at one of the next 3 places from `at` (in order of the column)
+        index = np.minimum(at, self.keys.size - 1)
+        for step in (1, 2):
+            behind = (self.keys[index] < target) & (index < self.keys.size - 1)
+            index = np.where(behind, np.minimum(at + step, self.keys.size - 1), index)
+        return self.keys[index] == target, index
+
     def neighbourhood_counts(self) -> np.ndarray:
         """(M,) int64: points in each voxel and its 26 neighbours (a 3-voxel cube around it)."""
         total = np.zeros(self.keys.size, dtype=np.int64)
-        sy, sz = int(self.span[1]), int(self.span[2])
         for dx in (-1, 0, 1):
             for dy in (-1, 0, 1):
+                at, wanted = self._column(dx, dy)
                 for dz in (-1, 0, 1):
-                    wanted = self.keys + (dx * sy + dy) * sz + dz
-                    at = np.minimum(np.searchsorted(self.keys, wanted), self.keys.size - 1)
-                    total += np.where(self.keys[at] == wanted, self.counts[at], 0)
+                    hit, index = self._matches(at, wanted, dz)
+                    total += np.where(hit, self.counts[index], 0)
         return total
 
     def connected_components(self) -> np.ndarray:
@@ -400,15 +420,15 @@ class VoxelGroups:
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
 
-        sy, sz = int(self.span[1]), int(self.span[2])
         rows, cols = [], []
         # 13 of the 26 directions: each neighbouring pair is linked once
-        for dx, dy, dz in [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)][14:]:
-            wanted = self.keys + (dx * sy + dy) * sz + dz
-            at = np.minimum(np.searchsorted(self.keys, wanted), self.keys.size - 1)
-            hit = np.flatnonzero(self.keys[at] == wanted)
-            rows.append(hit)
-            cols.append(at[hit])
+        directions = [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)][14:]
+        for dx, dy in dict.fromkeys((dx, dy) for dx, dy, _ in directions):
+            at, wanted = self._column(dx, dy)
+            for dz in [dz for ex, ey, dz in directions if (ex, ey) == (dx, dy)]:
+                hit, index = self._matches(at, wanted, dz)
+                rows.append(np.flatnonzero(hit))
+                cols.append(index[hit])
         row, col = np.concatenate(rows), np.concatenate(cols)
         graph = coo_matrix((np.ones(row.size, np.int8), (row, col)), shape=(self.keys.size,) * 2)
         return connected_components(graph, directed=False)[1].astype(np.int64)
