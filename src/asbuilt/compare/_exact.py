@@ -273,6 +273,7 @@ class ExactFaces:
         ends = np.stack([q.tri[:, [0, 1]], q.tri[:, [1, 2]], q.tri[:, [2, 0]]], axis=1)  # (F, 3, 2)
         vertex_boundary[ends[self.tri_edge_boundary].reshape(-1)] = True
         self.tri_vertex_boundary = vertex_boundary[q.tri]  # (F, 3)
+        self.tri_boundary = self.tri_edge_boundary.any(axis=1) | self.tri_vertex_boundary.any(axis=1)  # (F,)
         # B-rep faces around each vertex (CSR), the candidates of the OCCT path
         pairs = unique_pairs(np.column_stack([q.tri.reshape(-1), slot_face]))[0]
         self._ring_start = np.searchsorted(pairs[:, 0], np.arange(n_vertices + 1))
@@ -298,23 +299,17 @@ class ExactFaces:
         q = self.query
         near = np.zeros(tri.shape[0], dtype=bool)
         # only triangles with a boundary edge or corner can be near the boundary (most are inside a patch)
-        rows = np.flatnonzero(self.tri_edge_boundary[tri].any(axis=1) | self.tri_vertex_boundary[tri].any(axis=1))
-        tri, foot_c = tri[rows], foot_c[rows]
-        corners = q.vertices_c[q.tri[tri]]  # (R, 3, 3)
-        near_rows = np.zeros(rows.shape[0], dtype=bool)
+        rows = np.flatnonzero(self.tri_boundary[tri])
+        tri = tri[rows]
+        a = q.vertices_c[q.tri[tri]]  # (R, 3, 3): corner k of each triangle
+        ab = a[:, [1, 2, 0]] - a  # edge k runs from corner k to corner k + 1
+        ap = foot_c[rows, None, :] - a
+        t = np.clip(np.einsum("rki,rki->rk", ap, ab) / np.maximum(np.einsum("rki,rki->rk", ab, ab), 1e-300), 0.0, 1.0)
+        off_edge = ap - t[:, :, None] * ab
         m2 = self.margin_mm**2
-        for k in range(3):
-            flagged = self.tri_edge_boundary[tri, k]
-            if flagged.any():
-                a = corners[flagged, k]
-                ab = corners[flagged, (k + 1) % 3] - a
-                t = np.clip(_dot(foot_c[flagged] - a, ab) / np.maximum(_dot(ab, ab), 1e-300), 0.0, 1.0)
-                d2 = np.sum((foot_c[flagged] - a - t[:, None] * ab) ** 2, axis=1)
-                near_rows[flagged] |= d2 <= m2
-            flagged = self.tri_vertex_boundary[tri, k]
-            if flagged.any():
-                near_rows[flagged] |= np.sum((foot_c[flagged] - corners[flagged, k]) ** 2, axis=1) <= m2
-        near[rows] = near_rows
+        near_edge = (np.einsum("rki,rki->rk", off_edge, off_edge) <= m2) & self.tri_edge_boundary[tri]
+        near_vertex = (np.einsum("rki,rki->rk", ap, ap) <= m2) & self.tri_vertex_boundary[tri]
+        near[rows] = near_edge.any(axis=1) | near_vertex.any(axis=1)
         return near
 
     # ------------------------------------------------------------------------------------------
