@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from asbuilt.errors import InputError
+from asbuilt.geometry import PointCloud
+from asbuilt.io import read_point_cloud, write_point_cloud
 from asbuilt.pipelines._worker import BackgroundCall
 from asbuilt.pipelines.inspect import _cleanup_running
 
@@ -23,12 +25,15 @@ def _scan(rng: np.random.Generator) -> np.ndarray:
     return points
 
 
-def test_background_cleanup_is_the_same_as_here(rng):
-    points = _scan(rng)
+def test_background_cleanup_is_the_same_as_here(rng, tmp_path):
+    path = tmp_path / "scan.ply"
+    write_point_cloud(path, PointCloud(_scan(rng)))
+    points = read_point_cloud(path).points_mm
     results = []
     for background in (False, True):
-        with _cleanup_running(points, background=background, remove_plane=True, crop=None, rng=5) as cleaned:
-            results.append(cleaned())
+        with _cleanup_running(path, "mm", background=background, remove_plane=True, crop=None,
+                              rng=np.random.default_rng(5)) as cleaned:
+            results.append(cleaned(points))
     here, there = results
     np.testing.assert_array_equal(here.keep, there.keep)
     assert here.reasons == there.reasons

@@ -31,10 +31,10 @@ log = logging.getLogger(__name__)
 CAD_EXACT_FORMATS = (".step", ".stp", ".iges", ".igs")
 _MESH_ONLY_FORMATS = (".stl", ".obj", ".off", ".3mf", ".glb", ".gltf")
 _STEPS = ("reading", "clean-up", "alignment", "deviations", "coverage", "statistics")
-#: scans at least this large are cleaned up in a second process while this one reads and prepares an
-#: exact CAD (STEP/IGES: ~2 s of OCCT work at 100k triangles); a smaller clean-up would not outlast the
-#: ~0.7 s it takes to start that process
-BACKGROUND_CLEANUP_POINTS = 200_000
+#: scan files at least this large (200k points of 3 float32) are read and cleaned up in a second process
+#: while this one reads and prepares an exact CAD (STEP/IGES: ~2 s of OCCT work at 100k triangles); a
+#: smaller clean-up would not outlast the ~0.8 s it takes to start that process
+BACKGROUND_CLEANUP_BYTES = 200_000 * 12
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,25 +80,38 @@ def _read_cad(path: Path, units: str | None, chordal_tolerance_mm: float) -> tup
     return mesh, mesh
 
 
-@contextmanager
-def _cleanup_running(points_mm: np.ndarray, *, background: bool, **options: Any) -> Iterator[Callable[[], Any]]:
-    """Start :func:`asbuilt.segment.clean_scan` on ``points_mm`` (N, 3) mm; yield a call that returns its result.
+def _clean_scan_file(path: Path, units: str, **options: Any) -> Any:
+    """:func:`asbuilt.segment.clean_scan` of the scan file ``path`` (read as :func:`inspect_scan` reads it)."""
+    from asbuilt.segment import clean_scan
 
-    With ``background`` the clean-up runs in a second process from the start
-    (:class:`~asbuilt.pipelines._worker.BackgroundCall`), so that it overlaps what the caller does
-    meanwhile: reading the CAD with OCCT, whose calls hold the GIL. Else it runs here when the result
-    is asked for. Both give the same result for the same ``options`` (the rng included).
+    with warnings_module.catch_warnings():
+        warnings_module.simplefilter("ignore", AsbuiltWarning)  # the caller reads the file too and reports them
+        scan = _read_scan(path, units)
+    return clean_scan(scan.points_mm, **options)
+
+
+@contextmanager
+def _cleanup_running(path: Path, units: str, *, background: bool,
+                     **options: Any) -> Iterator[Callable[[np.ndarray], Any]]:
+    """Start the clean-up of the scan file ``path``; yield a call that returns its result.
+
+    The call takes the (N, 3) points (mm) the caller read from ``path`` and returns
+    :func:`asbuilt.segment.clean_scan` of them. With ``background`` the second process
+    (:class:`~asbuilt.pipelines._worker.BackgroundCall`) reads the file and cleans it up from the start,
+    overlapping what the caller does meanwhile (reading the scan, then the CAD with OCCT, whose calls
+    hold the GIL); the points given to the call are then not needed. Both give the same result for the
+    same ``options`` (the rng included).
     """
     from asbuilt.segment import clean_scan
 
     if not background:
-        yield lambda: clean_scan(points_mm, **options)
+        yield lambda points_mm: clean_scan(points_mm, **options)
         return
     from asbuilt.pipelines._worker import BackgroundCall
 
-    call = BackgroundCall(clean_scan, points_mm, **options)
+    call = BackgroundCall(_clean_scan_file, path, units, **options)
     try:
-        yield call.result
+        yield lambda points_mm: call.result()
     finally:
         call.close()
 
@@ -173,10 +186,10 @@ def inspect_scan(
 
     Notes
     -----
-    ``provenance.timings_s`` holds the wall time of each step in turn. A scan of at least
-    ``BACKGROUND_CLEANUP_POINTS`` points against a STEP/IGES nominal is cleaned up in a second process
-    while the CAD is read and prepared for distances (both in ``reading``); ``clean-up`` is then the
-    wait for it beyond that.
+    ``provenance.timings_s`` holds the wall time of each step in turn. A scan file of at least
+    ``BACKGROUND_CLEANUP_BYTES`` against a STEP/IGES nominal is read and cleaned up in a second process
+    while this one reads both files and prepares the CAD for distances (all in ``reading``);
+    ``clean-up`` is then the wait for it beyond that.
     """
     from asbuilt.compare import (
         NominalSurface,
@@ -203,14 +216,16 @@ def inspect_scan(
         return now
 
     t = time.perf_counter()
-    with warnings_module.catch_warnings(record=True) as caught:
-        warnings_module.simplefilter("always", AsbuiltWarning)
-        scan = _read_scan(scan_path, units)
-    if not scan.valid_mask.any():
-        raise InputError(f"{scan_path.name}: the scan has no valid point (all NaN)", hint="check the scanner export")
-    background = cad_path.suffix.lower() in CAD_EXACT_FORMATS and len(scan) >= BACKGROUND_CLEANUP_POINTS
-    with _cleanup_running(scan.points_mm, background=background, remove_plane=remove_plane, crop=crop,
+    background = cad_path.suffix.lower() in CAD_EXACT_FORMATS and scan_path.is_file() \
+        and scan_path.stat().st_size >= BACKGROUND_CLEANUP_BYTES
+    with _cleanup_running(scan_path, units, background=background, remove_plane=remove_plane, crop=crop,
                           rng=gen.spawn(1)[0]) as cleaned:
+        with warnings_module.catch_warnings(record=True) as caught:
+            warnings_module.simplefilter("always", AsbuiltWarning)
+            scan = _read_scan(scan_path, units)
+        if not scan.valid_mask.any():
+            raise InputError(f"{scan_path.name}: the scan has no valid point (all NaN)",
+                             hint="check the scanner export")
         with warnings_module.catch_warnings(record=True) as caught_cad:
             warnings_module.simplefilter("always", AsbuiltWarning)
             nominal, cad_mesh = _read_cad(cad_path, cad_units, chordal_tolerance_mm)
@@ -220,7 +235,7 @@ def inspect_scan(
             warnings.append(size_warning)
         surface = NominalSurface(nominal, exact=exact)
         t = step("reading", t)
-        cleanup = cleaned()
+        cleanup = cleaned(scan.points_mm)
     keep = cleanup.keep
     t = step("clean-up", t)
 
