@@ -1,8 +1,10 @@
-"""The fast row-wise uniques of the mesh preparation give numpy's answer, in numpy's order."""
+"""The fast uniques and groupings of the mesh preparation and the exact refinement give the plain answer."""
 
 import numpy as np
+import pytest
 
 from asbuilt.compare._closest import _unique_rows, unique_pairs
+from asbuilt.compare._exact import _groups
 
 
 def test_unique_pairs_matches_numpy(rng):
@@ -26,3 +28,13 @@ def test_unique_rows_matches_numpy(rng):
     expected, expected_inverse = np.unique(values + 0.0, axis=0, return_inverse=True)
     np.testing.assert_array_equal(unique, expected)
     np.testing.assert_array_equal(inverse, expected_inverse.reshape(-1))
+
+
+@pytest.mark.parametrize("high", [150, 70_000])  # sorted as uint16, and as given
+def test_groups_ascending_labels_rows_in_order(rng, high):
+    labels = rng.integers(0, high, 5000)
+    rows = rng.permutation(5000)
+    groups = _groups(labels, rows)
+    assert [label for label, _ in groups] == sorted(set(labels.tolist()))
+    for label, members in groups:
+        np.testing.assert_array_equal(members, rows[labels == label])  # in their original order

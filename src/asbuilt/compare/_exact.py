@@ -132,11 +132,14 @@ class _Analytic:
 def _groups(labels: np.ndarray, rows: np.ndarray) -> list[tuple[int, np.ndarray]]:
     """``rows`` grouped by their ``labels`` (both (M,)): [(label, rows with it)], labels ascending.
 
-    One sort instead of a comparison of every row with every distinct label (faces x points).
+    One sort instead of a comparison of every row with every distinct label (faces x points). Labels
+    in [0, 65535] (face ids of any usual part) are sorted as uint16, where numpy's stable sort is a
+    radix sort (~15x faster than for int64, same order).
     """
     if labels.size == 0:
         return []
-    order = np.argsort(labels, kind="stable")
+    small = labels.min() >= 0 and labels.max() <= np.iinfo(np.uint16).max
+    order = np.argsort(labels.astype(np.uint16) if small else labels, kind="stable")
     values, starts = np.unique(labels[order], return_index=True)
     ends = np.append(starts[1:], order.size)
     return [(int(v), rows[order[a:b]]) for v, a, b in zip(values, starts, ends, strict=True)]
