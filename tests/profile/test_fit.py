@@ -162,3 +162,17 @@ def test_rectangle_sides_sit_on_the_straight_edges_not_on_a_run_of_stray_points(
                          np.column_stack([np.linspace(0, 100, 500, endpoint=False), np.full(500, -20.0)])])
     m = measure_profile(stadium + rng.normal(0, 0.005, stadium.shape), [], pixel_mm=px)
     assert abs(m.bbox["width_mm"] - 140) < 0.02 and abs(m.bbox["height_mm"] - 40) < 0.02
+
+
+def test_a_folded_shallow_run_is_not_sampled_the_long_way_round(rng: np.random.Generator) -> None:
+    """A short run of edge points that doubles back on itself (points read at two heights slide along the
+    edge past each other) fitted as an arc keeps the run's own small sweep: a which-side test on its
+    middle point sent the arc the long way round, a circle of 0.5 m that made the rectangle of a 140 mm
+    part 435 mm wide."""
+    from asbuilt.profile.fit import _make
+
+    t = np.concatenate([np.linspace(-0.01, 0.012, 30), np.linspace(0.012, 0.004, 12)])
+    run = np.column_stack([260.0 * np.sin(t), 260.0 * (1 - np.cos(t))]) + rng.normal(0, 0.005, (42, 2))
+    fitted = _make(run, 0, len(run) - 1, "arc")
+    assert isinstance(fitted.shape, (Arc2D, Line2D))
+    assert np.ptp(sample_primitives([fitted]), axis=0).max() < 10.0

@@ -166,7 +166,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
     """Measure every part in one photo (see the module notes). ``image`` skips reading ``path``."""
     from asbuilt.profile.dimensions import measure_profile
     from asbuilt.profile.outline import linear_channels, subpixel_rings, trace_regions
-    from asbuilt.profile.rectify import ring_to_mm
+    from asbuilt.profile.rectify import outline_to_mm, ring_to_mm
     from asbuilt.segment.image import check_image_quality, segment_parts
 
     p = Path(path)
@@ -205,7 +205,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
                                    smooth_px=max(1.5, work_px))
             if len(o.points_px) < 16:
                 continue
-            mm, _ = ring_to_mm(o.points_px, o.normals, ref.mapping, t)
+            mm, _ = outline_to_mm(linear, o.points_px, o.normals, ref.mapping, t)
             hole_mm: list[tuple[np.ndarray, np.ndarray | None]] = [
                 ring_to_mm(hr.points_px, hr.normals, ref.mapping, t) for hr in hs if len(hr.points_px) >= 12]
             objects.append(measure_profile(mm, hole_mm, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,

@@ -355,11 +355,13 @@ def _make(closed: np.ndarray, a: int, b: int, kind: str) -> FittedPrimitive:
     else:
         fit = fit_circle(pts)
         res = fit.residuals_mm
-        a0 = math.atan2(*(pts[0] - fit.center_mm)[::-1])
-        a1 = math.atan2(*(pts[-1] - fit.center_mm)[::-1])
-        mid = pts[len(pts) // 2] - fit.center_mm
-        sweep = _sweep(a0, a1, math.atan2(mid[1], mid[0]))
-        shape = Arc2D(fit.center_mm, fit.radius_mm, a0, sweep)
+        # the sweep follows the points' own progression around the centre: a nearly straight run (a radius
+        # of metres) has all its angles within a fraction of a degree, and a test of which way round a
+        # middle point lies flips with its noise (an arc sampled the long way round, a full circle)
+        rel = pts - fit.center_mm
+        ang = np.unwrap(np.arctan2(rel[:, 1], rel[:, 0]))
+        sweep = float(ang[-1] - ang[0])
+        shape = Arc2D(fit.center_mm, fit.radius_mm, float(ang[0]), sweep) if sweep != 0.0 else Line2D(pts[0], pts[-1])
     return FittedPrimitive(shape, float(np.sqrt(np.mean(res**2))), float(np.abs(res).max()), len(pts), a, b)
 
 

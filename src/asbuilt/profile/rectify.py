@@ -7,7 +7,9 @@ is the top face's; where it points towards ``N`` the bottom face's edge is seen 
 hides the top edge, or, inside a hole, the far wall's foot is what bounds the opening). Where the
 normal is perpendicular to the direction from ``N`` both give the same boundary to first order.
 Each point is therefore intersected with the plane ``z = t`` or ``z = 0`` accordingly; for
-``t = 0`` (a flat part, or thickness unknown) every point lies on the table.
+``t = 0`` (a flat part, or thickness unknown) every point lies on the table. Where the wall in view is
+narrow enough to merge with the blur, :func:`outline_to_mm` fits its crease instead
+(:mod:`asbuilt.profile.edge_model`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,10 @@ import numpy as np
 
 from asbuilt.calibrate.plane import PlaneMapping
 
-__all__ = ["ring_to_mm"]
+__all__ = ["outline_to_mm", "parallax_px", "ring_to_mm"]
+
+MAX_MERGED_WALL_PX = 4.0  # walls up to this wide merge with the blur into one step: their crease is fitted
+MAX_SLIDE_PX = 6.0  # parallax along the edge (px) up to which a merged wall's crease is read on the top face
 
 
 def ring_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping, thickness_mm: float = 0.0
@@ -34,3 +39,47 @@ def ring_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping
     on_top = np.sum(n_mm * radial, axis=1) >= 0.0
     bottom = mapping.to_plane(pts, 0.0)
     return np.where(on_top[:, None], top, bottom), on_top
+
+
+def parallax_px(points_px: np.ndarray, mapping: PlaneMapping, thickness_mm: float) -> np.ndarray:
+    """(N, 2) image offset (px) from each top-edge point to its wall's foot, the same table point at ``z = 0``.
+
+    Its component along a point's outward normal is the width of the wall in view there (negative: the
+    wall is hidden); the rest runs along the edge. Offsets are in ideal (undistorted) pixels, which differ
+    from the photo's by the lens's local scale (under 1 % over a few pixels).
+    """
+    pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+    if thickness_mm <= 0.0 or len(pts) == 0:
+        return np.zeros((len(pts), 2))
+    return mapping.px_from_plane(mapping.to_plane(pts, thickness_mm), 0.0) - mapping.undistort(pts)
+
+
+def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping,
+                  thickness_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """A part's refined outline (N, 2) px with outward normals -> ``(points (N, 2) mm, on_top (N,) bool)``.
+
+    :func:`ring_to_mm` reads each step found as the top edge where the wall is hidden and as the wall's
+    foot where it is in view. A wall narrower than ``MAX_MERGED_WALL_PX`` merges with the blur into one
+    step that may be the crease (a wall about as dark as a shadowed table hides its foot) or the foot;
+    there the crease is fitted (:func:`~asbuilt.profile.edge_model.fit_crease`) and read on the top
+    face's plane, if the crease fitted is the step found or lies one wall's width inside it. The same
+    pixel read at the other height also moves along the edge, by the rest of the parallax; near a corner
+    that would carry it past the corner, so points whose parallax along the edge exceeds
+    ``MAX_SLIDE_PX`` keep the foot reading.
+    """
+    from asbuilt.profile.edge_model import fit_crease
+
+    pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
+    mm, on_top = ring_to_mm(pts, nrm, mapping, thickness_mm)
+    offset = parallax_px(pts, mapping, thickness_mm)
+    wall = np.sum(offset * nrm, axis=1)
+    slide = np.abs(offset[:, 0] * nrm[:, 1] - offset[:, 1] * nrm[:, 0])
+    fit = np.flatnonzero((wall > 0.25) & (wall <= MAX_MERGED_WALL_PX) & (slide <= MAX_SLIDE_PX))
+    if fit.size:
+        crease, ok, _ = fit_crease(linear, pts[fit], nrm[fit], wall[fit])
+        e = np.sum((crease - pts[fit]) * nrm[fit], axis=1)
+        agree = ok & (np.minimum(np.abs(e), np.abs(e + wall[fit])) <= 1.0)
+        mm[fit[agree]] = mapping.to_plane(crease[agree], thickness_mm)
+        on_top[fit[agree]] = True
+    return mm, on_top

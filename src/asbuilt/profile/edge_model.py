@@ -1,0 +1,132 @@
+"""A part's top edge where its wall is in view, located by fitting the blurred top face | wall | table profile.
+
+A prism of thickness ``t`` on the table, seen from above, shows its wall beside the top edge wherever the
+wall faces the camera: along the outward normal (inside -> outside) the top face up to the top edge
+(the crease) at ``e``, the wall as a band of image width ``w``, then the table from the wall's foot at
+``e + w``. The crease and the foot are the same table point seen at heights ``t`` and 0, so ``w``
+follows from the camera centre and the thickness (:func:`asbuilt.profile.rectify.parallax_px`). With
+walls of 1-3 px beside a ~1 px blur, the profile shows one smeared step or two, and the step chosen by
+:func:`asbuilt.profile.outline.refine_outline` may be the crease (a wall about as dark as a shadowed
+table hides its foot in luminance) or the foot; either read with the other's height puts the side off
+by ``w``. Here each profile is fitted, per linear colour channel, by
+
+    I(x) = A (1 - F(x - e)) + W (F(x - e) - F(x - e - w)) + B F(x - e - w)
+
+with ``F`` the cumulative Gaussian of the photo's blur ``sigma``: the levels ``A, W, B`` by linear least
+squares (three channels at once, so a foot that differs only in colour counts), ``e`` by a grid search
+and a parabola through the residuals, ``sigma`` as the value that fits the points best. The result is
+always the crease, to be mapped at the top face's height.
+
+No library in the stack fits such a layered edge (OpenCV refines corners and threshold crossings), so
+it is written here as batched numpy least squares.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["fit_crease"]
+
+_STEP_PX = 0.25  # sampling step along the normal
+_GRID_PX = 0.25  # grid of the edge search
+_RIDGE = 1e-4  # relative ridge on the normal equations (a band narrower than the samples is nearly empty)
+_SIGMAS = (0.6, 0.75, 0.9, 1.05, 1.25, 1.5, 1.8, 2.2)  # blur trials, px
+
+
+def _profiles(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(N, S, C) float64 linear samples along each normal (bilinear, mean of three parallel lines 1 px apart)."""
+    import cv2
+
+    image = np.ascontiguousarray(linear if linear.ndim == 3 else linear[..., None])
+    tangent = np.column_stack([-normals[:, 1], normals[:, 0]])
+    acc = np.zeros((len(points), len(x), image.shape[2]), dtype=np.float64)
+    for t in (-1.0, 0.0, 1.0):
+        xy = (points + t * tangent)[:, None, :] + x[None, :, None] * normals[:, None, :]
+        mx = np.ascontiguousarray(xy[..., 0], dtype=np.float32)
+        my = np.ascontiguousarray(xy[..., 1], dtype=np.float32)
+        acc += cv2.remap(image, mx, my, interpolation=cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE).reshape(len(points), len(x), -1)
+    return acc / 3.0
+
+
+def _sse(profiles: np.ndarray, x: np.ndarray, e: np.ndarray, wall: np.ndarray, sigma: float) -> np.ndarray:
+    """Residual sum of squares (N,) of the best levels for creases at ``e (N,)`` and walls ``wall (N,)`` px."""
+    from scipy.special import ndtr
+
+    u0 = ndtr((x[None, :] - e[:, None]) / sigma)
+    u1 = ndtr((x[None, :] - (e + wall)[:, None]) / sigma)
+    basis = np.stack([1.0 - u0, u0 - u1, u1], axis=2)  # (N, S, 3): top face, wall, table
+    gram = basis.transpose(0, 2, 1) @ basis + _RIDGE * x.size * np.eye(3)
+    rhs = basis.transpose(0, 2, 1) @ profiles  # (N, 3, C)
+    levels = np.linalg.solve(gram, rhs)
+    return np.sum(profiles * profiles, axis=(1, 2)) - np.sum(levels * rhs, axis=(1, 2))
+
+
+def _search(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, sigma: float, grid: np.ndarray,
+            reach_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Best crease per point on ``grid`` (px, relative to the point; no deeper than its wall + ``reach_px``),
+    refined by a parabola: ``(e (N,), sse (N,), inside (N,) bool: the minimum is not at the range's end)``."""
+    n = len(profiles)
+    table = np.stack([_sse(profiles, x, np.full(n, g), wall, sigma) for g in grid])  # (G, N)
+    table[grid[:, None] < -(wall[None, :] + reach_px)] = np.inf  # deeper inside than this point's wall
+    j = np.argmin(table, axis=0)
+    cols = np.arange(n)
+    inside = (j > 0) & (j < len(grid) - 1) & np.isfinite(table[np.maximum(j - 1, 0), cols])
+    jm, jp = np.clip(j - 1, 0, len(grid) - 1), np.clip(j + 1, 0, len(grid) - 1)
+    y0, y1, y2 = table[jm, cols], table[j, cols], table[jp, cols]
+    curv = y0 - 2.0 * y1 + y2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(inside & (curv > 0) & np.isfinite(curv), 0.5 * (y0 - y2) / curv, 0.0)
+    return grid[j] + np.clip(frac, -0.5, 0.5) * _GRID_PX, y1, inside
+
+
+def fit_crease(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, wall_px: np.ndarray, *,
+               reach_px: float = 1.5, margin_px: float = 3.0, sigma_px: float | None = None
+               ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Top-edge (crease) points of edge points seen beside a wall (see the module notes).
+
+    Parameters
+    ----------
+    linear : (H, W, 3) or (H, W) float32
+        Linear-light image (:func:`asbuilt.profile.outline.linear_channels`).
+    points_px : (N, 2) float64
+        Edge points found so far: the crease or the foot, image pixels.
+    normals : (N, 2) float64
+        Outward unit normals (away from the material).
+    wall_px : (N,) float64
+        Image width (> 0) of the wall beyond the crease along the normal.
+    reach_px : float
+        The crease is searched from ``wall + reach_px`` inside the point to ``reach_px`` outside it.
+    margin_px : float
+        Profile beyond the search range on either side, for the levels.
+    sigma_px : float, optional
+        The blur; by default the trial (0.6-2.2 px) with the smallest median residual.
+
+    Returns
+    -------
+    (crease points (N, 2) px, ok (N,) bool: found inside the search range, sigma_px)
+    """
+    pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
+    wall = np.asarray(wall_px, dtype=np.float64).reshape(-1)
+    if len(pts) == 0:
+        return pts.copy(), np.zeros(0, bool), float(sigma_px or 1.0)
+    w_max = float(wall.max())
+    grid = np.arange(-(w_max + reach_px), reach_px + 1e-9, _GRID_PX)
+    x = np.arange(grid[0] - margin_px, grid[-1] + w_max + margin_px + 1e-9, _STEP_PX)
+    profiles = _profiles(linear, pts, nrm, x)
+    if sigma_px is None:
+        sample = np.arange(0, len(pts), max(1, len(pts) // 200))
+        costs = [float(np.median(_search(profiles[sample], x, wall[sample], s, grid, reach_px)[1])) for s in _SIGMAS]
+        k = int(np.argmin(costs))
+        sigma_px = _SIGMAS[k]
+        if 0 < k < len(_SIGMAS) - 1:  # the vertex of the parabola through the three costs around the best
+            (x0, x1, x2), (c0, c1, c2) = _SIGMAS[k - 1:k + 2], costs[k - 1:k + 2]
+            den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+            a = (x2 * (c1 - c0) + x1 * (c0 - c2) + x0 * (c2 - c1)) / den
+            b = (x2 * x2 * (c0 - c1) + x1 * x1 * (c2 - c0) + x0 * x0 * (c1 - c2)) / den
+            if a > 0:
+                sigma_px = float(np.clip(-b / (2.0 * a), x0, x2))
+    e, _, inside = _search(profiles, x, wall, float(sigma_px), grid, reach_px)
+    ok = inside & np.isfinite(e)
+    return pts + np.where(ok, e, 0.0)[:, None] * nrm, ok, float(sigma_px)

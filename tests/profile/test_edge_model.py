@@ -1,0 +1,47 @@
+"""The crease of a part's top face beside a narrow wall in view, fitted through the blur."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.special import ndtr
+
+from asbuilt.profile.edge_model import fit_crease
+
+
+def _photo(crease_px: float, wall_px: float, sigma_px: float, rng: np.random.Generator) -> np.ndarray:
+    """(80, 120, 3) linear BGR: top face (x < crease), wall band, table; a vertical edge blurred by sigma."""
+    x = np.arange(120, dtype=np.float64)[None, :, None]
+    top = np.array([0.30, 0.31, 0.33])
+    wall = np.array([0.12, 0.12, 0.13])  # a dark wall ...
+    table = np.array([0.06, 0.12, 0.17])  # ... beside a shadowed brown table of the same luminance
+    u0 = ndtr((x - crease_px) / sigma_px)
+    u1 = ndtr((x - crease_px - wall_px) / sigma_px)
+    image = top * (1 - u0) + wall * (u0 - u1) + table * u1
+    image = np.broadcast_to(image, (80, 120, 3)) + rng.normal(0, 0.003, (80, 120, 3))
+    return image.astype(np.float32)
+
+
+@pytest.mark.parametrize("wall_px", [1.0, 2.5, 3.5])
+@pytest.mark.parametrize("start", ["crease", "foot"])
+def test_crease_is_found_from_either_step(wall_px: float, start: str, rng: np.random.Generator) -> None:
+    """Whether the step found was the crease or the wall's foot, the fit returns the crease (to 0.05 px, and
+    to 0.1 px for a 1 px wall, where the wall's level, the blur and the crease trade off against each
+    other); read at the wrong height the side would be off by the wall's width. The foot differs from the
+    wall only in colour, so a luminance step alone would not see it."""
+    crease = 60.3
+    image = _photo(crease, wall_px, 1.0, rng)
+    y = np.arange(20.0, 60.0)
+    x0 = crease + (0.4 if start == "crease" else wall_px - 0.3)
+    points = np.column_stack([np.full(len(y), x0), y])
+    normals = np.tile([1.0, 0.0], (len(y), 1))
+    found, ok, sigma = fit_crease(image, points, normals, np.full(len(y), wall_px))
+    assert ok.all()
+    assert abs(float(np.median(found[:, 0])) - crease) < (0.1 if wall_px < 2 else 0.05)
+    assert np.abs(found[:, 1] - y).max() < 1e-9
+    assert 0.75 <= sigma <= 1.25
+
+
+def test_no_points() -> None:
+    found, ok, _ = fit_crease(np.zeros((10, 10, 3), np.float32), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+    assert found.shape == (0, 2) and ok.shape == (0,)
