@@ -45,3 +45,31 @@ def test_crease_is_found_from_either_step(wall_px: float, start: str, rng: np.ra
 def test_no_points() -> None:
     found, ok, _ = fit_crease(np.zeros((10, 10, 3), np.float32), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
     assert found.shape == (0, 2) and ok.shape == (0,)
+
+
+def _mapping_from_far_above() -> object:
+    """Pixels = mm on the table, camera 100 m above: every wall hidden."""
+    from asbuilt.calibrate.plane import PlaneMapping
+
+    return PlaneMapping(np.eye(3), 0.0, np.array([60.0, 40.0, 1e5]), True, None, "board", 1.0, 0.0, True)
+
+
+@pytest.mark.parametrize(("shadow_level", "moved"), [(0.25, True), (0.78, False)])
+def test_a_step_found_on_a_shadows_outer_edge_moves_onto_the_part(shadow_level: float, moved: bool,
+                                                                    rng: np.random.Generator) -> None:
+    """Where the wall is hidden nothing of the part lies beyond its edge: a step 3 px inside the one found,
+    with a band darker than the table between them (the part's shadow), is the part's edge. A band as
+    bright as the table (a light rim, not a shadow) moves nothing."""
+    from asbuilt.profile.rectify import outline_to_mm
+
+    x = np.arange(120, dtype=np.float64)[None, :]
+    edge, outer = 60.3, 63.3
+    u0, u1 = ndtr((x - edge) / 0.8), ndtr((x - outer) / 0.8)
+    grey = 0.45 * (1 - u0) + shadow_level * (u0 - u1) + 0.8 * u1
+    image = np.repeat(np.broadcast_to(grey, (80, 120))[..., None], 3, axis=2) + rng.normal(0, 0.003, (80, 120, 3))
+    y = np.arange(20.0, 60.0)
+    points = np.column_stack([np.full(len(y), outer), y])
+    mm, on_top = outline_to_mm(image.astype(np.float32), points, np.tile([1.0, 0.0], (len(y), 1)),
+                               _mapping_from_far_above(), 5.0)  # type: ignore[arg-type]
+    assert on_top.all()
+    assert abs(float(np.median(mm[:, 0])) - (edge if moved else outer)) < 0.1
