@@ -176,3 +176,20 @@ def test_a_folded_shallow_run_is_not_sampled_the_long_way_round(rng: np.random.G
     fitted = _make(run, 0, len(run) - 1, "arc")
     assert isinstance(fitted.shape, (Arc2D, Line2D))
     assert np.ptp(sample_primitives([fitted]), axis=0).max() < 10.0
+
+
+def test_rectangle_takes_its_angle_from_a_long_fitted_edge() -> None:
+    """Two short runs of stray points at diagonally opposite ends of a 120 x 80 mm plate tilt its
+    minimum-area rectangle by ~0.3° (which moves a side by 0.6 mm over 120 mm); turned onto the long
+    edge's own direction, and with its sides on the edges, it is the plate's."""
+    from asbuilt.profile.dimensions import _min_rect
+
+    s = np.linspace(0, 1, 1200, endpoint=False)[:, None]
+    a, b, c, d = np.array([0, 0.0]), np.array([120.0, 0]), np.array([120.0, 80]), np.array([0, 80.0])
+    ring = np.vstack([a + s * (b - a), b + s[::3] * (c - b), c + s * (d - c), d + s[::3] * (a - d)])
+    ring[1100:1130, 1] -= 0.6  # bottom side, right end
+    ring[2700:2730, 1] += 0.6  # top side, left end
+    assert abs(_min_rect(ring)["angle_deg"]) > 0.1
+    r = _min_rect(ring, ring, band_mm=0.6, edges=[(np.array([1.0, 0.0]), 120.0)])
+    assert abs(r["angle_deg"]) < 1e-9
+    assert abs(r["width_mm"] - 120.0) < 0.01 and abs(r["height_mm"] - 80.0) < 0.01

@@ -2,11 +2,13 @@
 
 The minimum-area rectangle, area and perimeter are taken on the *fitted* profile (primitives
 sampled finely), not on the raw edge points, whose noise would inflate the perimeter and push the
-rectangle outwards; then each side of the rectangle that runs along a straight edge is placed on the
-median of that edge's points (within 6 px of it), so that a run of stray edge points (a narrow shadow's
-edge taken for the part's over a few millimetres) does not widen it. Uncertainties combine the fit
-(RMS residual over the square root of the number of points that determine the value) and the
-scale (``uncertainty_mm_per_px / mm_per_px`` times the value), in quadrature; they are standard (k = 1) uncertainties.
+rectangle outwards. The rectangle is turned onto the direction of the longest straight edge near one
+of its sides (fitted to that edge's own points), and each of its sides that runs along a straight
+edge is placed on the median of that edge's points (within 6 px of it), so that a run of stray edge
+points (a narrow shadow's edge taken for the part's over a few millimetres) neither tilts nor widens
+it. Uncertainties combine the fit (RMS residual over the square root of the number of points that
+determine the value) and the scale (``uncertainty_mm_per_px / mm_per_px`` times the value), in
+quadrature; they are standard (k = 1) uncertainties.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from asbuilt.profile.fit import (
     FittedPrimitive,
     fit_circle,
     fit_circle_trimmed,
+    fit_line,
     fit_primitives,
     sample_primitives,
 )
@@ -78,6 +81,10 @@ class MeasuredObject:
         return [p.shape for p in self.primitives], [[p.shape for p in h.primitives] for h in self.holes]
 
 
+SNAP_DEG = 1.0  # the rectangle turns onto a long straight edge this close to one of its sides ...
+SNAP_SHARE = 0.3  # ... at least this share of the side long
+
+
 def _signed_area(ring: np.ndarray) -> float:
     x, y = ring[:, 0], ring[:, 1]
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
@@ -88,7 +95,7 @@ def _ccw(ring: np.ndarray, ccw: bool) -> np.ndarray:
 
 
 def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm: float = 0.0,
-              min_support: float = 0.4) -> dict[str, Any]:
+              min_support: float = 0.4, edges: list[tuple[np.ndarray, float]] | None = None) -> dict[str, Any]:
     """The minimum-area rectangle of ``points`` (N, 2) mm, each side moved onto the straight edge along it.
 
     The rectangle of the fitted profile is set by its outermost points, and a run of stray edge points
@@ -97,10 +104,18 @@ def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm
     a side run along at least ``min_support`` of it, that side is a straight edge, and it is placed at
     their median distance (taken again over the points within a third of the band of it); elsewhere (an
     arc's apex, a corner, a feature standing out by more than the band) the outermost point sets it.
+
+    ``edges`` are the straight edges' own directions and lengths (:func:`_edge_directions`): the
+    rectangle turns onto the longest of them within ``SNAP_DEG`` of one of its sides and at least
+    ``SNAP_SHARE`` of it long. The minimum-area rectangle's angle follows the outermost points and
+    wanders by tenths of a degree (0.25° tilts a 120 mm side by 0.5 mm); a long edge's direction fitted
+    to its hundreds of points is known to hundredths.
     """
     from shapely import MultiPoint
 
     rect = np.asarray(MultiPoint(points).minimum_rotated_rectangle.exterior.coords)[:4]
+    if edges:
+        rect = _snapped(rect, np.asarray(points, dtype=np.float64), edges)
     if edge_points is not None and band_mm > 0.0:
         rect = _sides_on_edges(rect, np.asarray(edge_points, dtype=np.float64), band_mm, min_support)
     e1, e2 = rect[1] - rect[0], rect[2] - rect[1]
@@ -113,6 +128,46 @@ def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm
         angle -= 180.0
     return {"width_mm": max(l1, l2), "height_mm": min(l1, l2), "center_mm": rect.mean(axis=0).tolist(),
             "angle_deg": angle, "corners_mm": rect.tolist()}
+
+
+def _edge_directions(outline: np.ndarray, prims: list[FittedPrimitive]) -> list[tuple[np.ndarray, float]]:
+    """``(unit direction (2,), length mm)`` of each fitted line, the direction fitted to the line's own points
+    (its middle 90 %): the lines' ends are moved onto their neighbours' junctions, which turns a long
+    line by whatever error its short neighbours have."""
+    n = len(outline)
+    out = []
+    for fp in prims:
+        if not isinstance(fp.shape, Line2D):
+            continue
+        idx = np.arange(fp.first, fp.last + 1) if fp.last >= fp.first else \
+            np.concatenate([np.arange(fp.first, n), np.arange(0, fp.last + 1)])
+        trim = len(idx) // 20
+        pts = outline[idx[trim:len(idx) - trim]]
+        if len(pts) < 8:
+            continue
+        _, d, _ = fit_line(pts)
+        out.append((d, fp.shape.length_mm))
+    return out
+
+
+def _snapped(rect: np.ndarray, points: np.ndarray, edges: list[tuple[np.ndarray, float]]) -> np.ndarray:
+    """``rect`` (4, 2) turned onto the longest edge direction near one of its sides (see :func:`_min_rect`)."""
+    sides = [rect[1] - rect[0], rect[2] - rect[1]]
+    best: tuple[np.ndarray, float] | None = None
+    for d, length in edges:
+        for side in sides:
+            cos = abs(float(d @ side)) / max(float(np.linalg.norm(side)), 1e-12)
+            if (cos >= math.cos(math.radians(SNAP_DEG)) and length >= SNAP_SHARE * float(np.linalg.norm(side))
+                    and (best is None or length > best[1])):
+                best = (d, length)
+    if best is None:
+        return rect
+    u = best[0] / float(np.linalg.norm(best[0]))
+    v = np.array([-u[1], u[0]])
+    q = points @ np.column_stack([u, v])
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    corners = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+    return np.asarray(corners @ np.vstack([u, v]))
 
 
 def _sides_on_edges(rect: np.ndarray, edge_points: np.ndarray, band_mm: float, min_support: float) -> np.ndarray:
@@ -220,7 +275,7 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
         poly = poly.buffer(0)
     area = float(poly.area)
     perimeter = float(sum(_length(p.shape) for p in prims))
-    bbox = _min_rect(fitted_ring, outline, band_mm=6.0 * float(pixel_mm))
+    bbox = _min_rect(fitted_ring, outline, band_mm=6.0 * float(pixel_mm), edges=_edge_directions(outline, prims))
     n_edge = max(1, len(outline) // 4)
     sig_edge = sigma / math.sqrt(n_edge)
     bbox["width_sigma_mm"] = math.hypot(math.sqrt(2.0) * sig_edge, bbox["width_mm"] * rel)
