@@ -1,20 +1,23 @@
-"""A part's top edge where its wall is in view, located by fitting the blurred top face | wall | table profile.
+"""A part's top edge where its wall is in view, fitted as the blurred top face | wall | shadow | table profile.
 
 A prism of thickness ``t`` on the table, seen from above, shows its wall beside the top edge wherever the
 wall faces the camera: along the outward normal (inside -> outside) the top face up to the top edge
 (the crease) at ``e``, the wall as a band of image width ``w``, then the table from the wall's foot at
-``e + w``. The crease and the foot are the same table point seen at heights ``t`` and 0, so ``w``
+``e + w``, where a light casts one, the part's shadow on the table as a band of unknown width ``s``
+beyond the foot. The crease and the foot are the same table point seen at heights ``t`` and 0, so ``w``
 follows from the camera centre and the thickness (:func:`asbuilt.profile.rectify.parallax_px`). With
 walls of 1-3 px beside a ~1 px blur, the profile shows one smeared step or two, and the step chosen by
 :func:`asbuilt.profile.outline.refine_outline` may be the crease (a wall about as dark as a shadowed
 table hides its foot in luminance) or the foot; either read with the other's height puts the side off
 by ``w``. Here each profile is fitted, per linear colour channel, by
 
-    I(x) = A (1 - F(x - e)) + W (F(x - e) - F(x - e - w)) + B F(x - e - w)
+    I(x) = A (1 - F(x - e)) + W (F(x - e) - F(x - e - w)) + S (F(x - e - w) - F(x - e - w - s))
+           + B F(x - e - w - s)
 
-with ``F`` the cumulative Gaussian of the photo's blur ``sigma``: the levels ``A, W, B`` by linear least
-squares (three channels at once, so a foot that differs only in colour counts), ``e`` by a grid search
-and a parabola through the residuals, ``sigma`` as the value that fits the points best. The result is
+with ``F`` the cumulative Gaussian of the photo's blur ``sigma``: the levels ``A, W, S, B`` by linear
+least squares (three channels at once, so a foot that differs only in colour counts), ``e`` and ``s``
+by a grid search and ``e`` refined by a parabola through the residuals, ``sigma`` as the value that
+fits the points best. The result is
 always the crease, to be mapped at the top face's height.
 
 No library in the stack fits such a layered edge (OpenCV refines corners and threshold crossings), so
@@ -31,6 +34,7 @@ _STEP_PX = 0.25  # sampling step along the normal
 _GRID_PX = 0.25  # grid of the edge search
 _RIDGE = 1e-4  # relative ridge on the normal equations (a band narrower than the samples is nearly empty)
 _SIGMAS = (0.6, 0.75, 0.9, 1.05, 1.25, 1.5, 1.8, 2.2)  # blur trials, px
+_SHADOWS = (0.0, 1.0, 2.0, 3.0, 4.0)  # widths (px) of a shadow band beyond the foot tried
 
 
 def _profiles(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -49,14 +53,17 @@ def _profiles(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, x: np
     return acc / 3.0
 
 
-def _sse(profiles: np.ndarray, x: np.ndarray, e: np.ndarray, wall: np.ndarray, sigma: float) -> np.ndarray:
-    """Residual sum of squares (N,) of the best levels for creases at ``e (N,)`` and walls ``wall (N,)`` px."""
+def _sse(profiles: np.ndarray, x: np.ndarray, e: np.ndarray, wall: np.ndarray, sigma: float, shadow: float
+         ) -> np.ndarray:
+    """Residual sum of squares (N,) of the best levels for creases at ``e (N,)``, walls ``wall (N,)`` px and
+    a shadow band ``shadow`` px wide beyond the foot."""
     from scipy.special import ndtr
 
     u0 = ndtr((x[None, :] - e[:, None]) / sigma)
     u1 = ndtr((x[None, :] - (e + wall)[:, None]) / sigma)
-    basis = np.stack([1.0 - u0, u0 - u1, u1], axis=2)  # (N, S, 3): top face, wall, table
-    gram = basis.transpose(0, 2, 1) @ basis + _RIDGE * x.size * np.eye(3)
+    u2 = ndtr((x[None, :] - (e + wall + shadow)[:, None]) / sigma)
+    basis = np.stack([1.0 - u0, u0 - u1, u1 - u2, u2], axis=2)  # (N, S, 4): top face, wall, shadow, table
+    gram = basis.transpose(0, 2, 1) @ basis + _RIDGE * x.size * np.eye(4)
     rhs = basis.transpose(0, 2, 1) @ profiles  # (N, 3, C)
     levels = np.linalg.solve(gram, rhs)
     return np.sum(profiles * profiles, axis=(1, 2)) - np.sum(levels * rhs, axis=(1, 2))
@@ -67,7 +74,8 @@ def _search(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, sigma: float,
     """Best crease per point on ``grid`` (px, relative to the point; no deeper than its wall + ``reach_px``),
     refined by a parabola: ``(e (N,), sse (N,), inside (N,) bool: the minimum is not at the range's end)``."""
     n = len(profiles)
-    table = np.stack([_sse(profiles, x, np.full(n, g), wall, sigma) for g in grid])  # (G, N)
+    table = np.min([np.stack([_sse(profiles, x, np.full(n, g), wall, sigma, s) for g in grid]) for s in _SHADOWS],
+                   axis=0)  # (G, N): the best shadow width for each crease position
     table[grid[:, None] < -(wall[None, :] + reach_px)] = np.inf  # deeper inside than this point's wall
     j = np.argmin(table, axis=0)
     cols = np.arange(n)
@@ -113,7 +121,7 @@ def fit_crease(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, w
         return pts.copy(), np.zeros(0, bool), float(sigma_px or 1.0)
     w_max = float(wall.max())
     grid = np.arange(-(w_max + reach_px), reach_px + 1e-9, _GRID_PX)
-    x = np.arange(grid[0] - margin_px, grid[-1] + w_max + margin_px + 1e-9, _STEP_PX)
+    x = np.arange(grid[0] - margin_px, grid[-1] + w_max + max(_SHADOWS) + margin_px + 1e-9, _STEP_PX)
     profiles = _profiles(linear, pts, nrm, x)
     if sigma_px is None:
         sample = np.arange(0, len(pts), max(1, len(pts) // 200))
