@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from asbuilt.profile.outline import normal_profiles
+
 __all__ = ["fit_crease"]
 
 _STEP_PX = 0.25  # sampling step along the normal
@@ -35,22 +37,6 @@ _GRID_PX = 0.25  # grid of the edge search
 _RIDGE = 1e-4  # relative ridge on the normal equations (a band narrower than the samples is nearly empty)
 _SIGMAS = (0.6, 0.75, 0.9, 1.05, 1.25, 1.5, 1.8, 2.2)  # blur trials, px
 _SHADOWS = (0.0, 1.0, 2.0, 3.0, 4.0)  # widths (px) of a shadow band beyond the foot tried
-
-
-def _profiles(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """(N, S, C) float64 linear samples along each normal (bilinear, mean of three parallel lines 1 px apart)."""
-    import cv2
-
-    image = np.ascontiguousarray(linear if linear.ndim == 3 else linear[..., None])
-    tangent = np.column_stack([-normals[:, 1], normals[:, 0]])
-    acc = np.zeros((len(points), len(x), image.shape[2]), dtype=np.float64)
-    for t in (-1.0, 0.0, 1.0):
-        xy = (points + t * tangent)[:, None, :] + x[None, :, None] * normals[:, None, :]
-        mx = np.ascontiguousarray(xy[..., 0], dtype=np.float32)
-        my = np.ascontiguousarray(xy[..., 1], dtype=np.float32)
-        acc += cv2.remap(image, mx, my, interpolation=cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_REPLICATE).reshape(len(points), len(x), -1)
-    return acc / 3.0
 
 
 def _sse(profiles: np.ndarray, x: np.ndarray, e: np.ndarray, wall: np.ndarray, sigma: float, shadow: float
@@ -122,7 +108,7 @@ def fit_crease(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, w
     w_max = float(wall.max())
     grid = np.arange(-(w_max + reach_px), reach_px + 1e-9, _GRID_PX)
     x = np.arange(grid[0] - margin_px, grid[-1] + w_max + max(_SHADOWS) + margin_px + 1e-9, _STEP_PX)
-    profiles = _profiles(linear, pts, nrm, x)
+    profiles = normal_profiles(linear if linear.ndim == 3 else linear[..., None], pts, nrm, x)
     if sigma_px is None:
         sample = np.arange(0, len(pts), max(1, len(pts) // 200))
         costs = [float(np.median(_search(profiles[sample], x, wall[sample], s, grid, reach_px)[1])) for s in _SIGMAS]

@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Ring", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray", "log_chromaticity",
-           "longest_gap", "refine_outline", "refine_ring", "subpixel_rings", "trace_regions"]
+           "longest_gap", "normal_profiles", "refine_outline", "refine_ring", "step_inside_dark_band", "subpixel_rings",
+           "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 
@@ -105,18 +106,26 @@ def _normals(points: np.ndarray) -> np.ndarray:
     return np.column_stack([tangent[:, 1], -tangent[:, 0]])
 
 
-def _profiles(channel: np.ndarray, points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """(N, S) mean of three parallel bilinear profiles along the normals."""
+def normal_profiles(image: np.ndarray, points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Samples along each normal: (N, S) for an (H, W) image, (N, S, C) for (H, W, C); float64.
+
+    Bilinear (``cv2.remap``) at ``points + offsets * normals``, the mean of three parallel lines 1 px apart
+    (along the edge) to quiet the noise.
+    """
     import cv2
 
+    img = np.ascontiguousarray(image)
     tangent = np.column_stack([-normals[:, 1], normals[:, 0]])
-    acc = np.zeros((len(points), len(offsets)), dtype=np.float64)
+    acc: np.ndarray | None = None
     for t in (-1.0, 0.0, 1.0):
         base = points + t * tangent
         xy = base[:, None, :] + offsets[None, :, None] * normals[:, None, :]
         mx = np.ascontiguousarray(xy[..., 0], dtype=np.float32)
         my = np.ascontiguousarray(xy[..., 1], dtype=np.float32)
-        acc += cv2.remap(channel, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        sample = cv2.remap(img, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        sample = sample.reshape(len(points), len(offsets), *img.shape[2:]).astype(np.float64)
+        acc = sample if acc is None else acc + sample
+    assert acc is not None
     return acc / 3.0
 
 
@@ -322,6 +331,43 @@ def _consistent(shift: np.ndarray, ok: np.ndarray, half: int = 4, tol_px: float 
     return ok & enough & (np.abs(shift - np.nan_to_num(med)) <= tol_px)
 
 
+def step_inside_dark_band(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, *, reach_px: float = 4.5,
+                          darker: float = 0.1) -> np.ndarray:
+    """Edge points (N, 2) moved in onto a sharp step up to ``reach_px`` inside them, across a dark band.
+
+    Where a profile (inside -> outside) shows, inside the step found, another sharp step with at least a
+    fifth of the strongest one's contrast, and the band between them is darker than the level beyond the
+    step found by more than ``darker`` (a shadow on the table beside a part whose wall is hidden), the
+    inner step is located at the half level between its own neighbourhoods and the point moved onto it;
+    other points are returned unchanged. ``linear``: (H, W, 3) or (H, W) linear light.
+    """
+    step = 0.25
+    offsets = np.arange(-reach_px, 2.5 + 1e-9, step)
+    lum = linear @ np.array([0.0722, 0.7152, 0.2126], dtype=np.float32) if linear.ndim == 3 else linear
+    prof = normal_profiles(np.asarray(lum, dtype=np.float32), points, normals, offsets)
+    rows, idx, rise = _steps(prof, step, 0.01)
+    out = np.array(points, dtype=np.float64)
+    centre = int(np.argmin(np.abs(offsets)))
+    strongest = np.zeros(len(out))
+    np.maximum.at(strongest, rows, np.abs(rise))
+    cand = (np.abs(rise) >= 0.2 * strongest[rows]) & (idx < centre - round(0.75 / step))
+    rows, idx = rows[cand], idx[cand]
+    if rows.size == 0:
+        return out
+    first = np.concatenate([[True], rows[1:] != rows[:-1]])  # the innermost of each row (indices ascend)
+    rows, idx = rows[first], idx[first]
+    # the band from 0.75 px past the inner step to 0.5 px before the step found; the level beyond 1.5 px
+    csum = np.concatenate([np.zeros((len(out), 1)), np.cumsum(prof, axis=1)], axis=1)
+    lo = np.minimum(idx + round(0.75 / step), centre - round(0.5 / step))
+    hi = centre - round(0.5 / step) + 1
+    band = (csum[rows, hi] - csum[rows, lo]) / (hi - lo)
+    beyond = prof[rows, centre + round(1.5 / step):].mean(axis=1)
+    pos = _half_level(prof, rows, idx, np.full(len(rows), round(1.0 / step)), stretch=round(0.5 / step))
+    move = (band < (1.0 - darker) * beyond) & np.isfinite(pos)
+    out[rows[move]] += (offsets[0] + pos[move] * step)[:, None] * np.asarray(normals, dtype=np.float64)[rows[move]]
+    return out
+
+
 def _oriented_ring(contour_px: np.ndarray, spacing_px: float, smooth_px: float, inside_mask: np.ndarray | None
                    ) -> tuple[np.ndarray, np.ndarray]:
     """A pixel contour smoothed (Gaussian ``smooth_px``), resampled at ``spacing_px`` and moved half a pixel
@@ -419,12 +465,11 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
     step = 0.25
     offsets = np.arange(-search_px, search_px + step / 2, step)
     if linear.ndim == 3:
-        colour = np.stack([_profiles(np.ascontiguousarray(linear[..., i]), pts, nrm, offsets) for i in range(3)],
-                          axis=2)
+        colour = normal_profiles(linear[..., :3], pts, nrm, offsets)
         gray = colour @ np.array([0.0722, 0.7152, 0.2126])
         shift = _part_edges(gray, offsets, min_contrast, colour_profiles=colour)
     else:
-        shift = _part_edges(_profiles(linear, pts, nrm, offsets), offsets, min_contrast)
+        shift = _part_edges(normal_profiles(linear, pts, nrm, offsets), offsets, min_contrast)
     ok = np.isfinite(shift) & (shift > offsets[0] + 1.0) & (shift < offsets[-1] - 1.0)
     ok &= _consistent(shift, ok)
     return pts + np.where(ok, shift, 0.0)[:, None] * nrm, nrm, ok
@@ -449,12 +494,12 @@ def _crossing_twice(channel: np.ndarray, points: np.ndarray, normals: np.ndarray
     step = 0.25
     plateau = max(2, round(1.0 / step))
     offsets = np.arange(-search_px, search_px + step / 2, step)
-    shift, _, _ = _crossings(_profiles(channel, points, normals, offsets), offsets, plateau, min_contrast)
+    shift, _, _ = _crossings(normal_profiles(channel, points, normals, offsets), offsets, plateau, min_contrast)
     ok = np.isfinite(shift) & (np.abs(np.nan_to_num(shift)) < search_px - margin_px)
     pts = points + np.where(ok, shift, 0.0)[:, None] * normals
     fine = min(search_px, fine_px)
     offsets2 = np.arange(-fine, fine + step / 2, step)
-    shift2, contrast2, _ = _crossings(_profiles(channel, pts, normals, offsets2), offsets2, plateau, min_contrast)
+    shift2, contrast2, _ = _crossings(normal_profiles(channel, pts, normals, offsets2), offsets2, plateau, min_contrast)
     ok &= np.isfinite(shift2) & (np.abs(np.nan_to_num(shift2)) < 1.0)
     return pts + np.where(ok, shift2, 0.0)[:, None] * normals, ok, contrast2
 
@@ -463,7 +508,7 @@ def edge_sigma_px(channel: np.ndarray, points: np.ndarray, normals: np.ndarray) 
     """Blur of the edge at each point: the Gaussian sigma (px) whose step has the observed steepest slope."""
     step = 0.25
     offsets = np.arange(-4.0, 4.0 + step / 2, step)
-    _, _, sigma = _crossings(_profiles(channel, points, normals, offsets), offsets, 4, 0.0)
+    _, _, sigma = _crossings(normal_profiles(channel, points, normals, offsets), offsets, 4, 0.0)
     return sigma
 
 

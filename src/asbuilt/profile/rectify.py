@@ -67,10 +67,12 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     face's plane, if the crease fitted is the step found or lies one wall's width inside it. The same
     pixel read at the other height also moves along the edge, by the rest of the parallax; near a corner
     that would carry it past the corner, so points whose parallax along the edge exceeds
-    ``MAX_SLIDE_PX`` keep the foot reading. Where the wall is hidden, a step found on a shadow's outer
-    edge is moved in onto the part's (:func:`_inside_shadow`).
+    ``MAX_SLIDE_PX`` keep the foot reading. Where the wall is hidden, a step found on the outer edge of
+    the part's shadow (a band 1-4 px wide cast by a light beside the camera or a low side light) is
+    moved in onto the part's (:func:`~asbuilt.profile.outline.step_inside_dark_band`).
     """
     from asbuilt.profile.edge_model import fit_crease
+    from asbuilt.profile.outline import step_inside_dark_band
 
     pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
     nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
@@ -85,48 +87,11 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
         agree = ok & (np.minimum(np.abs(e), np.abs(e + wall[fit])) <= 1.0)
         mm[fit[agree]] = mapping.to_plane(crease[agree], thickness_mm)
         on_top[fit[agree]] = True
+    # where the wall is hidden the silhouette is the top edge and all beyond it is table, lit or in the
+    # part's shadow: a step found on the shadow's outer edge moves in onto the part's
     hidden = np.flatnonzero(wall <= 0.25)
     if hidden.size:
-        mm[hidden] = mapping.to_plane(_inside_shadow(linear, pts[hidden], nrm[hidden]), thickness_mm)
+        inside = step_inside_dark_band(linear, pts[hidden], nrm[hidden], reach_px=SHADOW_REACH_PX,
+                                       darker=SHADOW_DARKER)
+        mm[hidden] = mapping.to_plane(inside, thickness_mm)
     return mm, on_top
-
-
-def _inside_shadow(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """Edge points (N, 2) px where the wall is hidden, moved onto the part's edge past a shadow band.
-
-    Where the wall is hidden the silhouette is the top edge itself and everything beyond it is table,
-    lit or in the part's shadow; nothing of the part lies outside. So when the step found has another
-    sharp step up to ``SHADOW_REACH_PX`` inside it, and the band between them is darker than the table
-    beyond by more than ``SHADOW_DARKER`` (a shadow, which light beside the camera or a low side light
-    casts 1-4 px wide), the inner step is the part's edge: it is located at the half level between its
-    own neighbourhoods. A part about as dark as its shadow shows no inner step and keeps its point.
-    """
-    from asbuilt.profile.outline import _half_level, _profiles, _steps
-
-    step = 0.25
-    offsets = np.arange(-SHADOW_REACH_PX, 2.5 + 1e-9, step)
-    lum = linear @ np.array([0.0722, 0.7152, 0.2126], dtype=np.float32) if linear.ndim == 3 else linear
-    prof = _profiles(np.ascontiguousarray(lum, dtype=np.float32), points_px, normals, offsets)
-    rows, idx, rise = _steps(prof, step, 0.01)
-    out = np.array(points_px, dtype=np.float64)
-    if rows.size == 0:
-        return out
-    centre = int(np.argmin(np.abs(offsets)))
-    strongest = np.zeros(len(out))
-    np.maximum.at(strongest, rows, np.abs(rise))
-    cand = (np.abs(rise) >= 0.2 * strongest[rows]) & (idx < centre - round(0.75 / step))
-    rows, idx = rows[cand], idx[cand]
-    if rows.size == 0:
-        return out
-    first = np.concatenate([[True], rows[1:] != rows[:-1]])  # the innermost of each row (indices ascend)
-    rows, idx = rows[first], idx[first]
-    # the band from 0.75 px past the inner step to 0.5 px before the step found, against the table beyond 1.5 px
-    csum = np.concatenate([np.zeros((len(out), 1)), np.cumsum(prof, axis=1)], axis=1)
-    lo = np.minimum(idx + round(0.75 / step), centre - round(0.5 / step))
-    hi = centre - round(0.5 / step) + 1
-    band = (csum[rows, hi] - csum[rows, lo]) / (hi - lo)
-    table = prof[rows, centre + round(1.5 / step):].mean(axis=1)
-    pos = _half_level(prof, rows, idx, np.full(len(rows), round(1.0 / step)), stretch=round(0.5 / step))
-    move = (band < (1.0 - SHADOW_DARKER) * table) & np.isfinite(pos)
-    out[rows[move]] += (offsets[0] + pos[move] * step)[:, None] * np.asarray(normals, dtype=np.float64)[rows[move]]
-    return out
