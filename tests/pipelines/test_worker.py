@@ -61,3 +61,9 @@ def test_background_call_runs_here_when_the_process_dies():
     # sys.exit ends the second process without an answer; the call is then made here
     with pytest.raises(SystemExit):
         BackgroundCall(sys.exit, 3).result()
+
+
+def test_core_free_answers():
+    from asbuilt.pipelines.inspect import _core_free
+
+    assert _core_free() in (True, False)

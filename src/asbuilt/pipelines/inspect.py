@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 import warnings as warnings_module
 from collections.abc import Callable, Iterator
@@ -78,6 +79,21 @@ def _read_cad(path: Path, units: str | None, chordal_tolerance_mm: float) -> tup
     if len(mesh.faces) == 0:
         raise InputError(f"{path.name}: the CAD mesh has no triangles", hint="give the nominal as STEP or a mesh")
     return mesh, mesh
+
+
+def _core_free() -> bool:
+    """Is a CPU core free for a second process now? (Linux: runnable tasks in /proc/loadavg, this one included.)
+
+    The second process pays only on a free core: with the cores busy (measured with two other busy
+    processes on this 2-core machine) its start and its own reading of the scan, ~1 s of CPU at 1M
+    points, cost more than it hides (+1.2 s end to end). Elsewhere it is assumed free.
+    """
+    try:
+        running = int(Path("/proc/loadavg").read_text().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return True
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return running < cores
 
 
 def _clean_scan_file(path: Path, units: str, **options: Any) -> Any:
@@ -187,9 +203,9 @@ def inspect_scan(
     Notes
     -----
     ``provenance.timings_s`` holds the wall time of each step in turn. A scan file of at least
-    ``BACKGROUND_CLEANUP_BYTES`` against a STEP/IGES nominal is read and cleaned up in a second process
-    while this one reads both files and prepares the CAD for distances (all in ``reading``);
-    ``clean-up`` is then the wait for it beyond that.
+    ``BACKGROUND_CLEANUP_BYTES`` against a STEP/IGES nominal is, when a CPU core is free, read and
+    cleaned up in a second process while this one reads both files and prepares the CAD for distances
+    (all in ``reading``); ``clean-up`` is then the wait for it beyond that.
     """
     from asbuilt.compare import (
         NominalSurface,
@@ -217,7 +233,7 @@ def inspect_scan(
 
     t = time.perf_counter()
     background = cad_path.suffix.lower() in CAD_EXACT_FORMATS and scan_path.is_file() \
-        and scan_path.stat().st_size >= BACKGROUND_CLEANUP_BYTES
+        and scan_path.stat().st_size >= BACKGROUND_CLEANUP_BYTES and _core_free()
     with _cleanup_running(scan_path, units, background=background, remove_plane=remove_plane, crop=crop,
                           rng=gen.spawn(1)[0]) as cleaned:
         with warnings_module.catch_warnings(record=True) as caught:
