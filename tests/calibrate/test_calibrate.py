@@ -70,15 +70,21 @@ def test_no_markers_is_a_detection_error(rng: np.random.Generator) -> None:
 
 
 def _disc_image(center: tuple[float, float], radius: float, *, size: tuple[int, int] = (480, 640),
-                k: int = 8) -> np.ndarray:
-    """A red disc on grey paper, box-filtered exactly by k x k supersampling, sRGB-ish gamma 2.2."""
+                k: int = 8, grain: float = 0.0) -> np.ndarray:
+    """A red disc on grey paper (or, with ``grain``, a tan table whose brightness varies by that share in
+    blotches a few pixels wide), box-filtered exactly by k x k supersampling, sRGB-ish gamma 2.2."""
     import cv2
 
     h, w = size
     yy, xx = np.mgrid[0:h * k, 0:w * k]
     xs, ys = (xx + 0.5) / k - 0.5, (yy + 0.5) / k - 0.5
     inside = (xs - center[0]) ** 2 + (ys - center[1]) ** 2 < radius**2
-    lin = np.where(inside[..., None], np.array([0.04, 0.05, 0.75]), np.array([0.6, 0.6, 0.6]))
+    background = np.array([0.6, 0.6, 0.6])
+    if grain:
+        noise = cv2.GaussianBlur(np.random.default_rng(5).normal(0, 1, (h, w)), (0, 0), 3.0)
+        noise = cv2.resize(noise / noise.std(), (w * k, h * k), interpolation=cv2.INTER_LINEAR)
+        background = np.array([0.30, 0.42, 0.52]) * np.clip(1.0 + grain * noise, 0.2, None)[..., None]
+    lin = np.where(inside[..., None], np.array([0.04, 0.05, 0.75]), background)
     lin = cv2.resize(lin, (w, h), interpolation=cv2.INTER_AREA)
     lin = cv2.GaussianBlur(lin, (0, 0), 0.7)
     return np.clip(np.rint(255 * lin ** (1 / 2.2)), 0, 255).astype(np.uint8)
@@ -91,6 +97,16 @@ def test_circle_sticker_scale() -> None:
     assert abs(ref.mapping.mm_per_px - 20.0 / 80.5) / (20.0 / 80.5) < 1e-3
     np.testing.assert_allclose(circle.center_px, [301.3, 222.7], atol=0.02)
     assert not ref.mapping.rectified and ref.mapping.method == "circle"
+
+
+def test_circle_sticker_on_a_grainy_table() -> None:
+    """On a table whose grain changes its brightness by +-35 %, the red channel's edge wobbles by ~1 px
+    with the grain; the sticker's edge is taken on the colour combination blind to the table's colour
+    (where the grain vanishes), and the scale stays within 0.05 %."""
+    image = _disc_image((301.3, 222.7), 100.25, grain=0.35)
+    ref, circle, _ = circle_mapping(image, 20.0)
+    assert abs(ref.mapping.mm_per_px - 20.0 / 200.5) / (20.0 / 200.5) < 5e-4
+    assert circle.residual_px < 0.1
 
 
 def test_circle_missing_or_wrong_colour() -> None:

@@ -2,7 +2,9 @@
 
 The sticker is found as the most circular coloured blob (or the blob nearest ``color``); its edge is
 located to a fraction of a pixel along the normals (:func:`asbuilt.profile.outline.refine_ring`) on
-the channel where it contrasts most with its surround, and an ellipse is fitted to those edge points.
+the combination of the linear colour channels along which it is cleanest (the luminance, the channel
+of most contrast, or the one blind to the table's colour, where the table's grain vanishes), and an
+ellipse is fitted to those edge points.
 The ellipse's major axis is the sticker's diameter seen without foreshortening, so a small camera
 tilt does not bias the scale (it still changes the scale across the photo: ~0.1 % at 0.5°).
 """
@@ -102,7 +104,7 @@ def detect_circle_reference(image: np.ndarray, *, color: str | None = None) -> C
     """
     import cv2
 
-    from asbuilt.profile.outline import linear_channels, refine_ring
+    from asbuilt.profile.outline import linear_channels
 
     if image.ndim != 3:
         raise DetectionError("the circle reference needs a colour photo", hint="use a colour image or --markers")
@@ -120,27 +122,52 @@ def detect_circle_reference(image: np.ndarray, *, color: str | None = None) -> C
     ring = cv2.dilate(blob.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool) & ~blob
     inside = channels[blob]
     outside = channels[ring]
-    contrast = np.abs(np.median(inside, axis=0) - np.median(outside, axis=0))
-    channel = np.ascontiguousarray(channels[..., int(np.argmax(contrast))])
-    edge, _, ok = refine_ring(channel, contour, outward_is_brighter=None, search_px=4.0)
-    edge = edge[ok]
-    if len(edge) < 12:
+    # the edge is located on the linear combination of the colour channels along which it is cleanest
+    # (the smallest residual of the ellipse through it): the luminance (JPEG keeps it at full
+    # resolution), the channel of most contrast, or the combination blind to the background's colour,
+    # in which the table's texture (brighter and darker grain of one colour) vanishes. Any fixed linear
+    # combination keeps a blurred step centred.
+    c_in, c_out = np.median(inside, axis=0), np.median(outside, axis=0)
+    blind = c_in - (c_in @ c_out) / max(float(c_out @ c_out), 1e-12) * c_out
+    weights = [np.array([0.0722, 0.7152, 0.2126]), np.eye(3)[int(np.argmax(np.abs(c_in - c_out)))],
+               blind / max(float(np.linalg.norm(blind)), 1e-12)]
+    fits = [f for f in (_edge_ellipse(np.ascontiguousarray(channels @ w.astype(np.float32)), contour) for w in weights)
+            if f is not None]
+    if not fits:
         raise DetectionError("the circular sticker's edge could not be located", hint="is the photo sharp?")
-    (cx, cy), (a, b), angle = cv2.fitEllipse(edge.astype(np.float32))
-    major, minor = (a, b) if a >= b else (b, a)
-    if a < b:
-        angle += 90.0
-    residual = _ellipse_residual(edge, np.array([cx, cy]), major, minor, angle)
+    edge, (cx, cy), major, minor, angle, residual = min(fits, key=lambda f: f[5])
     return CircleReference(np.array([cx, cy], dtype=np.float64), (float(major), float(minor)), float(angle % 180.0),
                            edge, residual, blob)
 
 
-def _ellipse_residual(points: np.ndarray, center: np.ndarray, major: float, minor: float, angle_deg: float) -> float:
+def _edge_ellipse(channel: np.ndarray, contour: np.ndarray
+                  ) -> tuple[np.ndarray, tuple[float, float], float, float, float, float] | None:
+    """The sticker's edge on one channel and the ellipse through it: ``(edge points (M, 2), centre, major,
+    minor, angle_deg, rms residual px)``; None when fewer than 12 edge points are found."""
+    import cv2
+
+    from asbuilt.profile.outline import refine_ring
+
+    edge, _, ok = refine_ring(channel, contour, outward_is_brighter=None, search_px=4.0)
+    edge = edge[ok]
+    if len(edge) < 12:
+        return None
+    (cx, cy), (a, b), angle = cv2.fitEllipse(edge.astype(np.float32))
+    major, minor = (a, b) if a >= b else (b, a)
+    if a < b:
+        angle += 90.0
+    off = _ellipse_offsets(edge, np.array([cx, cy]), major, minor, angle)
+    return edge, (float(cx), float(cy)), float(major), float(minor), float(angle), float(np.sqrt(np.mean(off ** 2)))
+
+
+def _ellipse_offsets(points: np.ndarray, center: np.ndarray, major: float, minor: float, angle_deg: float
+                     ) -> np.ndarray:
+    """Approximate signed distance (N,) px of points outside an ellipse (full axes ``major``, ``minor``)."""
     t = math.radians(angle_deg)
     R = np.array([[math.cos(t), math.sin(t)], [-math.sin(t), math.cos(t)]])
     q = (points - center) @ R.T
     r = np.hypot(q[:, 0] / (major / 2.0), q[:, 1] / (minor / 2.0))
-    return float(np.sqrt(np.mean(((r - 1.0) * (major + minor) / 4.0) ** 2)))
+    return np.asarray((r - 1.0) * (major + minor) / 4.0)
 
 
 def circle_mapping(image: np.ndarray, diameter_mm: float, *, color: str | None = None,
