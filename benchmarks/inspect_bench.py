@@ -303,7 +303,7 @@ def _speed_job(scan_path: str) -> dict[str, Any]:
     """One speed job (in its own process): ``asbuilt inspect`` on the scan, timed from the command's start.
 
     The command runs in this process (``asbuilt.cli.app.run``), so the time includes importing the engines
-    (Open3D, OCP, SciPy, matplotlib), reading both files, every stage and writing the run folder, as a
+    (Open3D, OCP, SciPy, Pillow), reading both files, every stage and writing the run folder, as a
     user's run does; only the interpreter's own start (~0.05 s) is outside.
     """
     start = time.perf_counter()

@@ -347,7 +347,7 @@ def write_inspection(outdir: Path, inspection: Inspection) -> list[str]:
     cloud = PointCloud(inspection.points_cad_mm, colors=colors, fields={"deviation": inspection.deviation_mm})
     atomic_write_text(outdir / "inspection.json", report.to_json())
     write_point_cloud(outdir / "deviations.ply", cloud)
-    write_point_cloud(outdir / "colormap.glb", cloud.select(cloud.valid_mask))
+    write_point_cloud(outdir / "colormap.glb", cloud)  # the GLB writer leaves the NaN rows out itself
     atomic_write_bytes(outdir / "histogram.png", histogram_png(inspection.deviation_mm, scale))
     snapshots = snapshots_png(inspection.points_cad_mm, inspection.deviation_mm, scale)
     atomic_write_bytes(outdir / "snapshots.png", snapshots)
