@@ -8,8 +8,9 @@ Strategy (DESIGN §11: single-hypothesis global registration is the peers' weak 
    and ``n_ransac`` FPFH + RANSAC runs (:mod:`asbuilt.register.coarse`).
 3. Refine all of them at once on the subsample with robust (Tukey) point-to-plane ICP on the exact
    CAD triangles (:func:`asbuilt.register.icp.refine_batch`): a few screening iterations for all
-   on ``SCREEN_POINTS`` of the subsample, then the best ``KEEP_AFTER_SCREEN`` distinct ones to
-   convergence on all of it.
+   on ``SCREEN_POINTS`` of the subsample, then the best ``KEEP_AFTER_SCREEN`` distinct ones on all
+   of it: ``PRUNE_ITERATIONS`` iterations, after which the poses that merged into a better one or
+   score more than ``PRUNE_MARGIN`` worse than the best are dropped, and the rest to convergence.
 4. Score each refined pose (lower is better)::
 
        score = mean_i min(d_i² / τ², 1)  +  W_COVERAGE · (1 − coverage)
@@ -73,8 +74,12 @@ SPARSE_SHARE = 0.2
 #: screening iterations given to every hypothesis, and how many distinct ones survive the screening
 SCREEN_ITERATIONS = 8
 #: of the ``candidate_points``, how many the screening uses (it only ranks the ~30 hypotheses)
-SCREEN_POINTS = 1000
+SCREEN_POINTS = 500
 KEEP_AFTER_SCREEN = 8
+#: iterations of the screened poses on the whole subsample before the hopeless and merged ones are dropped,
+#: and the score gap to the best beyond which a pose is hopeless (scores span 0-1.5; a tie is ~0.01-0.05)
+PRUNE_ITERATIONS = 5
+PRUNE_MARGIN = 0.4
 #: most tied poses refined at full resolution
 MAX_TIED = 4
 #: points of the intermediate refinement (to convergence) before the full-resolution pass
@@ -343,9 +348,21 @@ def align_scan_to_cad(
     screen_scored = _score(screen, screen_sub, cad_samples, _tau(screen, diagonal), 2.0 * _spacing(screen_sub))
     screen_order = np.argsort(screen_scored.score, kind="stable")
     kept = _distinct(screen, screen_order, sub, voxel)[:KEEP_AFTER_SCREEN]
-    coarse = refine_batch(sub, surface, [screen[k].cad_from_scan for k in kept], max_iterations=30,
-                          tolerance_mm=1e-5 * diagonal, kernel=kernel,
-                          start_sigma_mm=voxel * 0.5**SCREEN_ITERATIONS, exact_distances=False)
+    # a few iterations for all the screened poses, then only the ones still distinct and in the running
+    # go on to convergence (far-off poses cost the most per closest-point query and never win)
+    early = refine_batch(sub, surface, [screen[k].cad_from_scan for k in kept], max_iterations=PRUNE_ITERATIONS,
+                         tolerance_mm=1e-5 * diagonal, kernel=kernel,
+                         start_sigma_mm=voxel * 0.5**SCREEN_ITERATIONS, exact_distances=False)
+    early_score = _score(early, sub, cad_samples, _tau(early, diagonal), cover_mm).score
+    early_order = np.argsort(early_score, kind="stable")
+    going = [j for j in _distinct(early, early_order, sub, voxel)
+             if early_score[j] - early_score[early_order[0]] <= PRUNE_MARGIN]
+    coarse = refine_batch(sub, surface, [early[j].cad_from_scan for j in going],
+                          max_iterations=30 - PRUNE_ITERATIONS, tolerance_mm=1e-5 * diagonal, kernel=kernel,
+                          start_sigma_mm=voxel * 0.5 ** (SCREEN_ITERATIONS + PRUNE_ITERATIONS),
+                          exact_distances=False)
+    kept = [kept[j] for j in going]
+    early_iterations = [early[j].iterations for j in going]
     sources = [sources[k] for k in kept]
     tau = _tau(coarse, diagonal)
     scored = _score(coarse, sub, cad_samples, tau, cover_mm)
@@ -415,7 +432,8 @@ def align_scan_to_cad(
     return _finish(
         final, final.cad_from_scan, candidates, [all_sources[k] for k in screen_order], ambiguous, gap, margin,
         method, float(scored_full.score[pick]),
-        screen[kept[winner]].iterations + coarse[winner].iterations + mids[pick].iterations + final.iterations,
+        screen[kept[winner]].iterations + early_iterations[winner] + coarse[winner].iterations
+        + mids[pick].iterations + final.iterations,
         tau_full,
         n_tied=len(still_tied) + 1,
     )
