@@ -50,7 +50,7 @@ def _sse(profiles: np.ndarray, x: np.ndarray, e: np.ndarray, wall: np.ndarray, s
     u2 = ndtr((x[None, :] - (e + wall + shadow)[:, None]) / sigma)
     basis = np.stack([1.0 - u0, u0 - u1, u1 - u2, u2], axis=2)  # (N, S, 4): top face, wall, shadow, table
     gram = basis.transpose(0, 2, 1) @ basis + _RIDGE * x.size * np.eye(4)
-    rhs = basis.transpose(0, 2, 1) @ profiles  # (N, 3, C)
+    rhs = basis.transpose(0, 2, 1) @ profiles  # (N, 4, C)
     levels = np.linalg.solve(gram, rhs)
     return np.sum(profiles * profiles, axis=(1, 2)) - np.sum(levels * rhs, axis=(1, 2))
 
