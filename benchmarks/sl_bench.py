@@ -169,8 +169,9 @@ def _accuracy(name: str, scene: Any, result: Any, camera: Any, truth: Any) -> di
 
 
 def _board_calibration(camera: Any, projector: Any, sequence: Any) -> tuple[Any, dict[str, Any]]:
+    from asbuilt.calibrate.board import BoardSpec
     from asbuilt.frames import Rigid3
-    from asbuilt.scan.structured_light.calibrate import BoardSpec, calibrate_procam
+    from asbuilt.scan.structured_light.calibrate import calibrate_procam
     from asbuilt.synth import Checkerboard, Material, Scene, SceneObject, box
 
     plate = box(220.0, 170.0, 3.0)

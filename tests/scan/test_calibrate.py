@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from asbuilt.calibrate.board import BoardSpec
 from asbuilt.errors import DetectionError, InputError
-from asbuilt.scan.structured_light.calibrate import BoardSpec, calibrate_procam, projector_corners
+from asbuilt.scan.structured_light.calibrate import calibrate_procam, projector_corners
 from asbuilt.scan.structured_light.capture import Capture, load_capture
 from asbuilt.scan.structured_light.decode import DecodeOptions, decode_capture
 from asbuilt.scan.structured_light.patterns import make_patterns, opencv_graycode_sequence
@@ -70,7 +71,7 @@ def test_board_errors(board_views) -> None:  # type: ignore[no-untyped-def]
     for bad in ("checker:7:18", "chess:7x5:18", "checker:8x6:-1", "charuco:5x7:30:40"):
         with pytest.raises(InputError, match="board"):
             BoardSpec.parse(bad)
-    assert BoardSpec.parse("charuco:5x7:30:22").to_string() == "charuco:5x7:30:22:DICT_4X4_50"
+    assert BoardSpec.parse("charuco:5x7:30:22").to_str() == "charuco:5x7:30:22:DICT_4X4_50"
 
 
 @pytest.mark.data
@@ -118,12 +119,13 @@ def test_real_procam_captures_against_the_reference(shared_data: Path) -> None:
 
 
 def test_board_string_means_the_same_board_as_for_camera_calibration() -> None:
-    """One board, one spec string: ``asbuilt sl calibrate`` and ``asbuilt calibrate camera`` count squares."""
+    """One board, one spec string and one type for ``asbuilt sl calibrate`` and ``asbuilt calibrate camera``:
+    COLSxROWS counts squares."""
     from asbuilt.calibrate.board import BoardSpec as CameraBoard
 
-    sl = BoardSpec.parse("checker:10x7:25")
-    camera = CameraBoard.parse("checker:10x7:25")
-    assert sl.size == (9, 6) and camera.squares == (10, 7)  # OpenCV's inner-corner pattern of that board
-    assert sl.to_string() == "checker:10x7:25"
+    assert BoardSpec is CameraBoard
+    board = BoardSpec.parse("checker:10x7:25")
+    assert board.squares == (10, 7) and board.inner_corners == (9, 6)  # OpenCV's inner-corner pattern
+    assert board.to_str() == "checker:10x7:25" and len(board.object_points()) == 54
     with pytest.raises(InputError, match="3x3 squares"):
         BoardSpec.parse("checker:2x5:25")

@@ -25,7 +25,19 @@ __all__ = ["BoardSpec", "board_mapping", "detect_board"]
 
 @dataclass(frozen=True, slots=True)
 class BoardSpec:
-    """A board: ``kind`` ``"checker"``/``"charuco"``, ``squares`` (cols, rows), ``square_mm``, ``marker_mm``."""
+    """A printed calibration board (camera calibration, plane reference, projector-camera calibration).
+
+    Attributes
+    ----------
+    kind : {"checker", "charuco"}
+    squares : (int, int)
+        Squares along the board's columns and rows (a 10 x 7 checkerboard has 9 x 6 inner corners).
+    square_mm : float
+    marker_mm : float or None
+        ChArUco marker side.
+    dictionary : str
+        ChArUco ``cv2.aruco`` dictionary name.
+    """
 
     kind: str
     squares: tuple[int, int]
@@ -35,9 +47,10 @@ class BoardSpec:
 
     @classmethod
     def parse(cls, text: str) -> BoardSpec:
-        parts = text.split(":")
+        """``checker:10x7:25`` or ``charuco:5x7:40:20[:DICT_6X6_250]``: COLSxROWS counts squares for both."""
+        parts = str(text).strip().split(":")
         try:
-            kind = parts[0]
+            kind = parts[0].lower()
             cols, rows = (int(v) for v in parts[1].lower().split("x"))
             square = float(parts[2])
             if kind == "checker" and len(parts) == 3:
@@ -52,7 +65,7 @@ class BoardSpec:
                              "charuco:COLSxROWS:SQUARE_MM:MARKER_MM[:DICT]",
                              hint="COLSxROWS counts squares, e.g. checker:10x7:25") from None
         if cols < 3 or rows < 3 or not (math.isfinite(square) and square > 0):
-            raise InputError(f"--board {text!r}: need at least 3 x 3 squares of a positive size")
+            raise InputError(f"--board {text!r}: need at least 3x3 squares of a positive size")
         if spec.marker_mm is not None and not 0 < spec.marker_mm < square:
             raise InputError(f"--board {text!r}: the marker must be smaller than the square")
         if spec.kind == "charuco":
@@ -66,10 +79,17 @@ class BoardSpec:
         return spec
 
     def to_str(self) -> str:
+        """The spec string, as :meth:`parse` reads it."""
         base = f"{self.kind}:{self.squares[0]}x{self.squares[1]}:{self.square_mm:g}"
         return base + (f":{self.marker_mm:g}:{self.dictionary}" if self.kind == "charuco" else "")
 
+    @property
+    def inner_corners(self) -> tuple[int, int]:
+        """OpenCV's chessboard pattern size: inner corners (columns, rows)."""
+        return self.squares[0] - 1, self.squares[1] - 1
+
     def opencv_board(self) -> Any:
+        """The ``cv2.aruco.CharucoBoard`` (ChArUco boards)."""
         import cv2
 
         from asbuilt.synth.markers import aruco_dictionary
@@ -77,8 +97,19 @@ class BoardSpec:
         return cv2.aruco.CharucoBoard(self.squares, self.square_mm, float(self.marker_mm or 0.0),
                                       aruco_dictionary(self.dictionary))
 
+    def object_points(self) -> np.ndarray:
+        """(N, 3) float64 board-frame corners (mm) in OpenCV's order (checker: row by row, x fastest; ChArUco:
+        by corner id)."""
+        if self.kind == "checker":
+            cols, rows = self.inner_corners
+            jj, ii = np.mgrid[0:rows, 0:cols]
+            return np.column_stack([ii.ravel(), jj.ravel(), np.zeros(ii.size)]) * np.array(
+                [self.square_mm, self.square_mm, 1.0])
+        return np.asarray(self.opencv_board().getChessboardCorners(), dtype=np.float64).reshape(-1, 3)
+
     @property
     def height_mm(self) -> float:
+        """The board's printed height (mm)."""
         return self.squares[1] * self.square_mm
 
 

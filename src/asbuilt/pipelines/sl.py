@@ -463,8 +463,9 @@ def calibrate_folders(
 
     The result's ``info`` records the inputs (with SHA-256 of each manifest) and the wall time.
     """
+    from asbuilt.calibrate.board import BoardSpec
     from asbuilt.report.provenance import provenance
-    from asbuilt.scan.structured_light.calibrate import BoardSpec, calibrate_procam
+    from asbuilt.scan.structured_light.calibrate import calibrate_procam
 
     start = time.perf_counter()
     spec = BoardSpec.parse(board)
@@ -474,7 +475,7 @@ def calibrate_folders(
     manifests = {f"patterns/{i}": (Path(patterns) if patterns is not None else Path(f) / MANIFEST)
                  for i, f in enumerate(folders)}
     info = dict(result.info)
-    info["provenance"] = provenance(inputs=manifests, options={"board": spec.to_string(), "window_px": window_px,
+    info["provenance"] = provenance(inputs=manifests, options={"board": spec.to_str(), "window_px": window_px,
                                                                "fix_k3": fix_k3},
                                     seconds=time.perf_counter() - start)
     return ProCamCalibration(result.camera, result.projector, result.projector_from_camera, result.rms_px, info)

@@ -15,7 +15,7 @@ For each board pose the user captures the usual pattern sequence while a printed
 
 The board spec is a string, as for ``asbuilt calibrate camera``: ``checker:COLSxROWS:SQUARE_MM`` and
 ``charuco:COLSxROWS:SQUARE_MM:MARKER_MM[:DICT]`` both count *squares* (a 10 x 7 checkerboard has
-OpenCV's 9 x 6 inner-corner pattern size, kept in :attr:`BoardSpec.size`).
+OpenCV's 9 x 6 inner-corner pattern size): one :class:`asbuilt.calibrate.board.BoardSpec` for both.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from asbuilt.calibrate.board import BoardSpec
 from asbuilt.errors import CalibrationError, DetectionError, InputError
 from asbuilt.frames import Rigid3
 from asbuilt.geometry.camera import CameraIntrinsics
@@ -34,84 +35,9 @@ from asbuilt.scan.structured_light.capture import Capture
 from asbuilt.scan.structured_light.decode import Decoded, DecodeOptions, decode_capture
 from asbuilt.scan.structured_light.triangulate import ProCamCalibration
 
-__all__ = ["BoardSpec", "ViewCorners", "calibrate_procam", "detect_board", "projector_corners"]
+__all__ = ["ViewCorners", "calibrate_procam", "detect_board", "projector_corners"]
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True, slots=True)
-class BoardSpec:
-    """A calibration board.
-
-    Attributes
-    ----------
-    kind : {"checker", "charuco"}
-    size : (int, int)
-        Checker: inner corners (columns, rows). ChArUco: squares (columns, rows).
-    square_mm : float
-    marker_mm : float
-        ChArUco marker side.
-    dictionary : str
-        ChArUco ``cv2.aruco`` dictionary name.
-    """
-
-    kind: str
-    size: tuple[int, int]
-    square_mm: float
-    marker_mm: float = 0.0
-    dictionary: str = "DICT_4X4_50"
-
-    @classmethod
-    def parse(cls, text: str) -> BoardSpec:
-        """``checker:10x7:25`` or ``charuco:7x5:30:22[:DICT_4X4_50]``: COLSxROWS counts squares for both.
-
-        The same convention as ``asbuilt calibrate camera --board`` (:class:`asbuilt.calibrate.board.BoardSpec`):
-        one board, one spec string; a checkerboard of 10 x 7 squares has 9 x 6 inner corners.
-        """
-        parts = str(text).strip().split(":")
-        try:
-            kind = parts[0].lower()
-            cols, rows = (int(v) for v in parts[1].lower().split("x"))
-            square = float(parts[2])
-            if kind == "checker" and len(parts) == 3:
-                spec = cls("checker", (cols - 1, rows - 1), square)
-            elif kind == "charuco" and len(parts) in (4, 5):
-                spec = cls("charuco", (cols, rows), square, float(parts[3]), parts[4] if len(parts) == 5 else
-                           "DICT_4X4_50")
-            else:
-                raise ValueError(text)
-        except (IndexError, ValueError):
-            raise InputError(f"board {text!r}: expected checker:COLSxROWS:SQUARE_MM or "
-                             "charuco:COLSxROWS:SQUARE_MM:MARKER_MM[:DICT] (COLSxROWS counts squares)",
-                             hint="e.g. --board checker:10x7:25") from None
-        squares = (spec.size[0] + 1, spec.size[1] + 1) if kind == "checker" else spec.size
-        if min(squares) < 3 or spec.square_mm <= 0 or (kind == "charuco" and not 0 < spec.marker_mm < square):
-            raise InputError(f"board {text!r}: need at least 3x3 squares, a positive square and marker < square")
-        return spec
-
-    def to_string(self) -> str:
-        """The spec string (squares, as :meth:`parse` reads it)."""
-        cols, rows = (self.size[0] + 1, self.size[1] + 1) if self.kind == "checker" else self.size
-        base = f"{self.kind}:{cols}x{rows}:{self.square_mm:g}"
-        return base if self.kind == "checker" else f"{base}:{self.marker_mm:g}:{self.dictionary}"
-
-    def object_points(self) -> np.ndarray:
-        """(N, 3) float64 board-frame corners (mm), OpenCV's order (checker: row by row, x fastest)."""
-        if self.kind == "checker":
-            cols, rows = self.size
-            jj, ii = np.mgrid[0:rows, 0:cols]
-            return np.column_stack([ii.ravel(), jj.ravel(), np.zeros(ii.size)]) * np.array(
-                [self.square_mm, self.square_mm, 1.0])
-        return np.asarray(self._charuco().getChessboardCorners(), dtype=np.float64).reshape(-1, 3)
-
-    def _charuco(self) -> Any:
-        import cv2
-
-        code = getattr(cv2.aruco, self.dictionary, None)
-        if not isinstance(code, int):
-            raise InputError(f"unknown ArUco dictionary {self.dictionary!r}", hint="use e.g. DICT_4X4_50")
-        dictionary = cv2.aruco.getPredefinedDictionary(code)
-        return cv2.aruco.CharucoBoard(self.size, self.square_mm, self.marker_mm, dictionary)
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,7 +68,7 @@ def detect_board(image: np.ndarray, board: BoardSpec) -> tuple[np.ndarray, np.nd
     gray = np.ascontiguousarray(image if image.dtype == np.uint8 else (image // 257).astype(np.uint8))
     if board.kind == "checker":
         flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-        found, corners = cv2.findChessboardCorners(gray, board.size, flags=flags)
+        found, corners = cv2.findChessboardCorners(gray, board.inner_corners, flags=flags)
         if not found:
             return None
         spacing = np.median(np.linalg.norm(np.diff(corners.reshape(-1, 2), axis=0), axis=1))
@@ -150,7 +76,7 @@ def detect_board(image: np.ndarray, board: BoardSpec) -> tuple[np.ndarray, np.nd
         criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
         corners = cv2.cornerSubPix(gray, corners, (win, win), (-1, -1), criteria)
         return np.asarray(corners, dtype=np.float64).reshape(-1, 2), board.object_points()
-    detector = cv2.aruco.CharucoDetector(board._charuco())
+    detector = cv2.aruco.CharucoDetector(board.opencv_board())
     corners, ids, _, _ = detector.detectBoard(gray)
     if ids is None or len(ids) < 6:
         return None
@@ -282,7 +208,7 @@ def calibrate_procam(
         if progress is not None:
             progress(i + 1, len(captures))
     if len(views) < 2:
-        raise DetectionError(f"the board {board.to_string()} was usable in {len(views)} view(s); not in: "
+        raise DetectionError(f"the board {board.to_str()} was usable in {len(views)} view(s); not in: "
                              f"{', '.join(missing)}",
                              hint="check the board spec (COLSxROWS counts squares), that the whole board is in "
                                   "view and lit by the projector")
@@ -305,7 +231,7 @@ def calibrate_procam(
     camera = CameraIntrinsics(np.asarray(Kc), np.asarray(dc).ravel()[:8], *camera_size)
     projector = CameraIntrinsics(np.asarray(Kp), np.asarray(dp).ravel()[:8], *projector_size)
     pose = Rigid3(np.asarray(R, dtype=np.float64), np.asarray(T, dtype=np.float64).ravel())
-    info = {"board": board.to_string(), "views": per_view, "views_used": [v.name for v in views],
+    info = {"board": board.to_str(), "views": per_view, "views_used": [v.name for v in views],
             "views_without_board": missing, "flags": {"fix_k3": fix_k3, "zero_tangent": zero_tangent, "joint": joint},
             "separate_rms_px": {"camera": float(rms_c), "projector": float(rms_p)}}
     return ProCamCalibration(camera, projector, pose,
