@@ -277,6 +277,15 @@ class ExactFaces:
         vertex_boundary[ends[self.tri_edge_boundary].reshape(-1)] = True
         self.tri_vertex_boundary = vertex_boundary[q.tri]  # (F, 3)
         self.tri_boundary = self.tri_edge_boundary.any(axis=1) | self.tri_vertex_boundary.any(axis=1)  # (F,)
+        # lines of the triangles' edges for the quick test of `_near_boundary`: the in-plane unit normal
+        # of edge k (corner k to k + 1) and its offset, so that |foot . n_k - c_k| is the distance of a
+        # foot point in the triangle's plane to that edge's line (zero-area triangles: 0, always tested)
+        corners = q.vertices_c[q.tri]  # (F, 3, 3)
+        along = corners[:, [1, 2, 0]] - corners
+        across = np.cross(q.face_normals[:, None, :], along)
+        length = np.linalg.norm(across, axis=2, keepdims=True)
+        self._edge_line_normal = np.divide(across, length, out=np.zeros_like(across), where=length > 0.0)
+        self._edge_line_offset = np.einsum("fki,fki->fk", self._edge_line_normal, corners)
         # B-rep faces around each vertex (CSR), the candidates of the OCCT path
         pairs = unique_pairs(np.column_stack([q.tri.reshape(-1), slot_face]))[0]
         self._ring_start = np.searchsorted(pairs[:, 0], np.arange(n_vertices + 1))
@@ -298,12 +307,31 @@ class ExactFaces:
         self.tri_neighbours[pairs[:, 0], rank] = pairs[:, 1]
 
     def _near_boundary(self, tri: np.ndarray, foot_c: np.ndarray) -> np.ndarray:
-        """(M,) bool: the mesh foot is within the margin of its patch's boundary (edge or vertex)."""
+        """(M,) bool: the mesh foot is within the margin of its patch's boundary (edge or vertex).
+
+        Parameters
+        ----------
+        tri : (M,) int64
+            Triangle of each foot point.
+        foot_c : (M, 3) float64
+            Foot point on that triangle, in the query's centred frame (mm).
+        """
         q = self.query
         near = np.zeros(tri.shape[0], dtype=bool)
-        # only triangles with a boundary edge or corner can be near the boundary (most are inside a patch)
+        # only triangles with a boundary edge or corner can be near the boundary. On CAD tessellations
+        # that is almost every point (planar faces are fans of slivers whose corners all lie on the
+        # face's boundary), so a quick test goes first: the distance to an edge is at least that to
+        # its line, and the distance to a corner at least that to both lines through it. Only the
+        # points that pass it (~1 %) get the exact test.
         rows = np.flatnonzero(self.tri_boundary[tri])
         tri = tri[rows]
+        to_line = np.abs(np.einsum("rki,ri->rk", self._edge_line_normal[tri], foot_c[rows])
+                         - self._edge_line_offset[tri])
+        close = to_line <= self.margin_mm * (1.0 + 1e-6)  # the slack covers the rounding of both tests
+        # corner k is where edges k - 1 and k meet
+        maybe = (close & self.tri_edge_boundary[tri]).any(axis=1) | \
+            (close & close[:, [2, 0, 1]] & self.tri_vertex_boundary[tri]).any(axis=1)
+        rows, tri = rows[maybe], tri[maybe]
         a = q.vertices_c[q.tri[tri]]  # (R, 3, 3): corner k of each triangle
         ab = a[:, [1, 2, 0]] - a  # edge k runs from corner k to corner k + 1
         ap = foot_c[rows, None, :] - a
@@ -492,8 +520,17 @@ class ExactFaces:
         inside = np.zeros(row.shape[0], dtype=bool)
         on, off = self._on_patch(np.where(finite[:, None], foot, 0.0), face)
         inside[finite] = on[finite]
-        for i in np.flatnonzero(finite & ~on & ~off):  # near a trimmed boundary: OCCT's classifier
-            inside[i] = self._inside(int(face[i]), foot[i])
+        # near a trimmed boundary: OCCT's classifier (~70 µs a call), nearest foot of each point first. A
+        # foot farther than a known inside one is never taken (the nearest inside foot is, the first in
+        # pair order on a tie), nor does it lead to a trimmed distance below (that face's untrimmed surface
+        # is already farther), so it is not classified.
+        known = np.full(m, np.inf)
+        np.minimum.at(known, row[inside], np.abs(d[inside]))
+        ask = np.flatnonzero(finite & ~on & ~off)
+        for i in ask[np.lexsort((np.abs(d[ask]), row[ask]))]:
+            if abs(d[i]) <= known[row[i]] and self._inside(int(face[i]), foot[i]):
+                inside[i] = True
+                known[row[i]] = abs(d[i])
         best = np.full(m, np.inf)
         best_d = np.full(m, np.nan)
         best_foot = np.full((m, 3), np.nan)
