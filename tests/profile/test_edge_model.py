@@ -75,6 +75,31 @@ def test_a_step_found_on_a_shadows_outer_edge_moves_onto_the_part(shadow_level: 
     assert abs(float(np.median(mm[:, 0])) - (edge if moved else outer)) < 0.1
 
 
+@pytest.mark.parametrize(("part", "moved"), [((0.34, 0.31, 0.30), True), ((0.05, 0.09, 0.12), True),
+                                               ((0.31, 0.31, 0.31), False)])
+def test_a_shadow_as_dark_as_the_part_is_told_from_it_by_colour(part: tuple[float, float, float], moved: bool,
+                                                                rng: np.random.Generator) -> None:
+    """A light beside the camera: the part's shadow is a band 2.5 px wide about as dark as the part (no
+    brightness step at the part's edge), so the step found is the shadow's outer edge. The shadow keeps
+    the table's colour and the part has its own: the point moves in onto the part's edge, to 0.2 px, for
+    a grey part on white paper (colours 3° apart) and for a brown table beside a dark blue part. A part
+    with the shadow's own colour (grey on grey) gives no cue and moves nothing."""
+    from asbuilt.profile.rectify import outline_to_mm
+
+    x = np.arange(120, dtype=np.float64)[None, :, None]
+    edge, outer = 60.3, 62.8
+    table = np.array([0.78, 0.80, 0.80]) if part[0] > 0.1 else np.array([0.30, 0.45, 0.60])
+    shadow = table * (float(np.mean(part)) / float(np.mean(table)))
+    u0, u1 = ndtr((x - edge) / 0.8), ndtr((x - outer) / 0.8)
+    image = np.array(part) * (1 - u0) + shadow * (u0 - u1) + table * u1
+    image = np.broadcast_to(image, (80, 120, 3)) + rng.normal(0, 0.003, (80, 120, 3))
+    y = np.arange(20.0, 60.0)
+    points = np.column_stack([np.full(len(y), outer + 0.2), y])
+    mm, _ = outline_to_mm(image.astype(np.float32), points, np.tile([1.0, 0.0], (len(y), 1)),
+                          _mapping_from_far_above(), 5.0)  # type: ignore[arg-type]
+    assert abs(float(np.median(mm[:, 0])) - (edge if moved else outer + 0.2)) < 0.2
+
+
 def test_crease_beside_a_wall_and_its_shadow(rng: np.random.Generator) -> None:
     """A 1.2 px wall followed by a 3 px shadow on the table (two lights: one lights the top face, the
     part shades the table beside the wall): the crease is still found, to 0.1 px."""

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Ring", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray", "log_chromaticity",
-           "longest_gap", "normal_profiles", "refine_outline", "refine_ring", "step_inside_dark_band", "subpixel_rings",
-           "trace_regions"]
+           "longest_gap", "normal_profiles", "part_colour_ends_inside", "refine_outline", "refine_ring",
+           "step_inside_dark_band", "subpixel_rings", "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 
@@ -365,6 +365,81 @@ def step_inside_dark_band(linear: np.ndarray, points: np.ndarray, normals: np.nd
     pos = _half_level(prof, rows, idx, np.full(len(rows), round(1.0 / step)), stretch=round(0.5 / step))
     move = (band < (1.0 - darker) * beyond) & np.isfinite(pos)
     out[rows[move]] += (offsets[0] + pos[move] * step)[:, None] * np.asarray(normals, dtype=np.float64)[rows[move]]
+    return out
+
+
+def _part_share(colour: np.ndarray, plateau: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unmix linear colour profiles (N, S, 3), inside -> outside, as ``alpha x part + beta x table``.
+
+    The part's and the table's colours are the means of the first and last ``plateau`` samples. Returns
+    ``alpha`` (N, S), the part's share (least squares per sample), and the sine of the angle between the
+    two colours (N,), how well they are told apart.
+    """
+    part, table = colour[:, :plateau].mean(axis=1), colour[:, -plateau:].mean(axis=1)
+    pp, pt, tt = np.sum(part * part, axis=1), np.sum(part * table, axis=1), np.sum(table * table, axis=1)
+    det = pp * tt - pt**2
+    sin = np.sqrt(np.maximum(det, 0.0) / np.maximum(pp * tt, 1e-30))
+    alpha = (tt[:, None] * np.einsum("nsc,nc->ns", colour, part)
+             - pt[:, None] * np.einsum("nsc,nc->ns", colour, table)) / np.maximum(det, 1e-30)[:, None]
+    return alpha, sin
+
+
+def _band_mean(values: np.ndarray, lo: np.ndarray, hi: int) -> np.ndarray:
+    """Mean of each row of ``values`` (N, S) over samples ``lo`` (N,) to ``hi`` (inclusive; at least one)."""
+    lo = np.minimum(lo, hi)
+    csum = np.concatenate([np.zeros((len(values), 1)), np.cumsum(values, axis=1)], axis=1)
+    k = np.arange(len(values))
+    return (csum[k, hi + 1] - csum[k, lo]) / (hi + 1 - lo)
+
+
+def part_colour_ends_inside(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, *, reach_px: float = 4.5,
+                            lead_px: float = 1.0, band_alpha: float = 0.3, darker: float = 0.1,
+                            min_sin: float = 0.02) -> np.ndarray:
+    """Edge points (N, 2) moved in to where the part's colour ends, when that is inside a shadow band.
+
+    A shadow 1-4 px wide about as dark as the part (a light beside the camera) leaves no brightness step
+    at the part's edge: the step found is the shadow's outer edge. The colours tell them apart: each
+    sample of a profile (linear BGR, averaged over ±8 ring neighbours) is unmixed as ``alpha x part +
+    beta x table`` (:func:`_part_share`; light adds linearly, so the blur leaves ``alpha`` a blurred step,
+    and a shadow, the table's colour dimmed, changes only ``beta``). Where ``alpha`` passes 1/2 more than
+    ``lead_px`` inside the step found, the band from 0.75 px past that crossing to 0.5 px before the step
+    has ``alpha <= band_alpha`` (it is not the part) and is darker than the table beyond by more than
+    ``darker`` (a shadow, not a light rim), the point moves onto the brightness step within 1 px of the
+    crossing (at its half level: a shadow darker than the part has one) or else onto the crossing.
+    Colours less than ``min_sin`` apart (sine of their angle; a grey part on white paper is ~0.05) are
+    not unmixed. ``linear``: (H, W, 3) linear light; other points are returned unchanged.
+    """
+    out = np.array(points, dtype=np.float64)
+    if linear.ndim != 3 or len(out) == 0:
+        return out
+    step = 0.25
+    offsets = np.arange(-(reach_px + 3.0), 3.0 + 1e-9, step)
+    centre = int(np.argmin(np.abs(offsets)))
+    colour = _smooth_rows(normal_profiles(linear[..., :3], out, normals, offsets), 8)
+    plateau = round(1.5 / step)
+    alpha, sin = _part_share(colour, plateau)
+    cross = _nearest_crossing(alpha, 0.5, np.full(len(out), float(centre)))
+    rows = np.flatnonzero((sin >= min_sin) & np.isfinite(cross) & (cross < centre - round(lead_px / step))
+                          & (cross > plateau))
+    if rows.size == 0:
+        return out
+    cross = cross[rows]
+    lum = colour[rows] @ np.array([0.0722, 0.7152, 0.2126])
+    lo = np.floor(cross).astype(np.int64) + round(0.75 / step)
+    hi = centre - round(0.5 / step)
+    beyond = lum[:, centre + plateau:].mean(axis=1)
+    move = (_band_mean(alpha[rows], lo, hi) <= band_alpha) & (_band_mean(lum, lo, hi) < (1.0 - darker) * beyond)
+    rows, cross, lum = rows[move], cross[move], lum[move]
+    pos = cross.copy()
+    srows, sidx, _ = _steps(lum, step, 0.01)
+    order = np.lexsort((np.abs(sidx - cross[srows]), srows))  # per row, the step nearest the crossing first
+    srows, sidx = srows[order], sidx[order]
+    first = np.concatenate([[True], srows[1:] != srows[:-1]]) if srows.size else np.zeros(0, bool)
+    near = first & (np.abs(sidx - cross[srows]) <= round(1.0 / step))
+    srows, sidx = srows[near], sidx[near]
+    level = _half_level(lum, srows, sidx, np.full(len(srows), round(1.0 / step)), stretch=round(0.5 / step))
+    pos[srows[np.isfinite(level)]] = level[np.isfinite(level)]
+    out[rows] += (offsets[0] + pos * step)[:, None] * np.asarray(normals, dtype=np.float64)[rows]
     return out
 
 

@@ -69,10 +69,12 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     that would carry it past the corner, so points whose parallax along the edge exceeds
     ``MAX_SLIDE_PX`` keep the foot reading. Where the wall is hidden, a step found on the outer edge of
     the part's shadow (a band 1-4 px wide cast by a light beside the camera or a low side light) is
-    moved in onto the part's (:func:`~asbuilt.profile.outline.step_inside_dark_band`).
+    moved in onto the part's (:func:`~asbuilt.profile.outline.step_inside_dark_band`), and where that band is
+    about as dark as the part, onto the place where the part's colour ends
+    (:func:`~asbuilt.profile.outline.part_colour_ends_inside`).
     """
     from asbuilt.profile.edge_model import fit_crease
-    from asbuilt.profile.outline import step_inside_dark_band
+    from asbuilt.profile.outline import part_colour_ends_inside, step_inside_dark_band
 
     pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
     nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
@@ -93,5 +95,7 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     if hidden.size:
         inside = step_inside_dark_band(linear, pts[hidden], nrm[hidden], reach_px=SHADOW_REACH_PX,
                                        darker=SHADOW_DARKER)
+        inside = part_colour_ends_inside(linear, inside, nrm[hidden], reach_px=SHADOW_REACH_PX,
+                                         darker=SHADOW_DARKER)
         mm[hidden] = mapping.to_plane(inside, thickness_mm)
     return mm, on_top
