@@ -18,6 +18,7 @@ faces get a coverage figure too; the overall share is area-weighted.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -193,8 +194,13 @@ def scan_coverage(
         sample_face = np.concatenate(faces_of)
         weight = np.concatenate(weights)
 
-    # sliding-midpoint trees (no median split, no node shrinking) build ~2x faster on a million points
-    feet_tree = cKDTree(feet, balanced_tree=False, compact_nodes=False)
+    # sliding-midpoint trees (no median split, no node shrinking) build ~2x faster on a million points.
+    # SciPy builds a tree without the GIL: the raw points' tree is built in a second thread meanwhile
+    # (0.2 s each at 1M points; it is needed unless no sample is covered, which is rare).
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        raw_tree_job = pool.submit(cKDTree, raw, balanced_tree=False, compact_nodes=False)
+        feet_tree = cKDTree(feet, balanced_tree=False, compact_nodes=False)
+        raw_tree = raw_tree_job.result()
     if feet.shape[0] >= 2:
         probe = feet if feet.shape[0] <= _SPACING_SAMPLE else feet[gen.choice(feet.shape[0], _SPACING_SAMPLE,
                                                                               replace=False)]
@@ -212,7 +218,6 @@ def scan_coverage(
     covered = foot_distance <= radius
     distance = np.full(sample_points.shape[0], np.inf)
     if covered.any():
-        raw_tree = cKDTree(raw, balanced_tree=False, compact_nodes=False)
         distance[covered], _ = raw_tree.query(sample_points[covered], workers=-1)
     covered_pct = float(100.0 * weight[covered].sum() / weight.sum())
     hausdorff = float(distance[covered].max()) if covered.any() else None
