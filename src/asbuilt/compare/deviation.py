@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Literal, cast
 import numpy as np
 import numpy.typing as npt
 
+from asbuilt.compare._closest import z_order
 from asbuilt.errors import InputError, InvalidValueError
 from asbuilt.geometry._arrays import frozen_array
 from asbuilt.geometry.mesh import Mesh
@@ -176,19 +177,6 @@ def _points_array(points_mm: npt.ArrayLike | PointCloud) -> np.ndarray:
     return points
 
 
-def _z_order(points: np.ndarray, bits: int = 10) -> np.ndarray:
-    """(N,) uint32 Morton (Z-order) key of (N, 3) finite points on a 2**bits grid over their bounding box."""
-    lo = points.min(axis=0)
-    span = np.maximum(points.max(axis=0) - lo, 1e-300)
-    cells = np.minimum(((points - lo) * ((2**bits) / span)).astype(np.uint32), 2**bits - 1)
-    # every cell index with its bits spread three apart, from a table (one lookup per axis)
-    values = np.arange(2**bits, dtype=np.uint32)
-    spread = np.zeros(2**bits, dtype=np.uint32)
-    for bit in range(bits):
-        spread |= ((values >> bit) & 1) << (3 * bit)
-    return spread[cells[:, 0]] | (spread[cells[:, 1]] << 1) | (spread[cells[:, 2]] << 2)
-
-
 def signed_distances(
     points_mm: npt.ArrayLike | PointCloud,
     surface: Mesh | CadPart | NominalSurface,
@@ -245,7 +233,7 @@ def signed_distances(
     # queries in Z-order: Open3D's BVH search, the gathers of triangle data and the per-face groups of
     # the refinement all run faster on neighbouring points (~25 % for the search on a shuffled
     # scan); every point's answer is its own, so the order changes no value
-    rows = rows[np.argsort(_z_order(points[rows]))]
+    rows = rows[np.argsort(z_order(points[rows]))]
     for start in range(0, rows.shape[0], int(chunk)):
         idx = rows[start:start + int(chunk)]
         block = points[idx]

@@ -19,7 +19,7 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from asbuilt.compare._closest import closest_on_triangles
+from asbuilt.compare._closest import closest_on_triangles, z_order
 from asbuilt.errors import InputError
 from asbuilt.geometry.mesh import Mesh
 
@@ -134,13 +134,19 @@ class MeshSurface:
         import open3d as o3d
 
         scene = self._get_scene()
-        # float32 relative to the CAD centre: see the class notes
-        answer = scene.compute_closest_points(
-            o3d.core.Tensor.from_numpy(np.ascontiguousarray(queries_c, dtype=np.float32))
-        )
-        face = answer["primitive_ids"].numpy().astype(np.int64)
-        uv = answer["primitive_uvs"].numpy()
         queries_c = np.asarray(queries_c, dtype=np.float64)
+        # float32 relative to the CAD centre (see the class notes), in Z-order (a faster search; the
+        # answers are put back in the queries' order)
+        order = np.argsort(z_order(queries_c))
+        answer = scene.compute_closest_points(
+            o3d.core.Tensor.from_numpy(np.ascontiguousarray(queries_c[order], dtype=np.float32))
+        )
+        face = np.empty(order.size, dtype=np.int64)
+        face[order] = answer["primitive_ids"].numpy()
+        uv = np.empty((order.size, 2), dtype=np.float32)
+        uv[order] = answer["primitive_uvs"].numpy()
+        foot_c = np.empty((order.size, 3), dtype=np.float32)
+        foot_c[order] = answer["points"].numpy()
         distance = np.abs(np.einsum("mi,mi->m", self._normals[face], queries_c) - self._offsets[face])
         # Open3D's answer is exact inside a triangle. When it names an edge or a corner it is sometimes
         # not the closest triangle (seen on fans of thin coplanar triangles, off by up to ~0.03 mm), so
@@ -149,7 +155,7 @@ class MeshSurface:
         # float32 foot point gives the distance.
         edge = ~((uv[:, 0] > 0.0) & (uv[:, 1] > 0.0) & (uv.sum(axis=1) < 1.0))
         if edge.any():
-            foot_distance = np.linalg.norm(queries_c[edge] - answer["points"].numpy()[edge], axis=1)
+            foot_distance = np.linalg.norm(queries_c[edge] - foot_c[edge], axis=1)
             distance[edge] = np.maximum(distance[edge], foot_distance)
             near = np.flatnonzero(edge)[foot_distance < 0.05 * self._radius]
             if exact and near.size:
