@@ -97,3 +97,23 @@ def test_coverage_is_seeded_and_validates(ball, rng: np.random.Generator) -> Non
         scan_coverage(points[:10], ball, signed_distances(points, ball))
     with pytest.raises(InputError, match="NaN"):
         scan_coverage(np.full((5, 3), np.nan), ball)
+
+
+def test_a_given_points_tree_gives_the_same_coverage(ball, rng: np.random.Generator) -> None:
+    from scipy.spatial import cKDTree
+
+    points = _scan(ball, 20000, rng)
+    points[::97] = np.nan  # rows without a point
+    deviation = signed_distances(points, ball)
+    # rows excluded after the tree was built (as the inspection's strays): NaN deviation, finite point;
+    # a cluster of them, so that some samples' nearest points are all excluded
+    near = np.linalg.norm(points - points[5], axis=1) < 2.0
+    excluded = deviation.excluding(near | (np.arange(len(points)) % 13 == 0))
+    finite = np.isfinite(points).all(axis=1)
+    tree = cKDTree(points[finite])
+    own = scan_coverage(points, ball, excluded, samples=2000, rng=3)
+    reused = scan_coverage(points, ball, excluded, samples=2000, rng=3, points_tree=tree)
+    np.testing.assert_array_equal(reused.distance_mm, own.distance_mm)
+    assert reused.cad_to_scan_hausdorff_mm == own.cad_to_scan_hausdorff_mm
+    with pytest.raises(InvalidValueError, match="points_tree"):
+        scan_coverage(points, ball, excluded, samples=2000, rng=3, points_tree=cKDTree(points[finite][:-1]))

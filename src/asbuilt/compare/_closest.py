@@ -101,14 +101,17 @@ def closest_on_triangles(
 
 
 def z_order(points: np.ndarray, bits: int = 10) -> np.ndarray:
-    """(N,) uint32 Morton (Z-order) key of (N, 3) finite float points on a 2**bits grid over their bounding box.
+    """(N,) uint32 Morton (Z-order) key of (N, 3) finite float points on a 2**bits grid over about their bounding box.
 
     Sorting queries by it puts neighbouring points next to each other: Open3D's BVH searches run
     ~20-25 % faster on them than on a shuffled scan (the walk down the tree stays in cache).
     """
-    lo = points.min(axis=0)
-    span = np.maximum(points.max(axis=0) - lo, 1e-300)
-    cells = np.minimum(((points - lo) * ((2**bits) / span)).astype(np.uint32), 2**bits - 1)
+    # the box of a strided subsample is enough for an order (a column-wise min/max over a million rows
+    # costs as much as the rest); points outside it go to the grid's border cells
+    sample = points[:: max(1, points.shape[0] // 4096)]
+    lo = sample.min(axis=0)
+    span = np.maximum(sample.max(axis=0) - lo, 1e-300)
+    cells = np.clip((points - lo) * ((2**bits) / span), 0.0, 2**bits - 1).astype(np.uint32)
     # every cell index with its bits spread three apart, from a table (one lookup per axis)
     values = np.arange(2**bits, dtype=np.uint32)
     spread = np.zeros(2**bits, dtype=np.uint32)

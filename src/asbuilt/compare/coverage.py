@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -98,6 +98,29 @@ def _sample_triangles(
     return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
 
 
+def _nearest_kept(tree: Any, skip: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """(Q,) distance of each query to the nearest point of ``tree`` whose ``skip`` ((n,) bool) is False.
+
+    The nearest points first; for the few queries whose nearest ones are all skipped (points excluded
+    after the tree was built, e.g. strays), more neighbours. The distances are those a tree over only
+    the points not skipped gives (same pairs, same arithmetic); inf if every point is skipped.
+    """
+    distance = np.full(queries.shape[0], np.inf)
+    todo = np.arange(queries.shape[0])
+    k = 1
+    while todo.size:
+        k = min(k, tree.n)
+        d, index = tree.query(queries[todo], k=k, workers=-1)
+        d, index = d.reshape(todo.size, k), index.reshape(todo.size, k)
+        usable = ~skip[np.minimum(index, tree.n - 1)] & (index < tree.n)
+        found = usable.any(axis=1)
+        distance[todo[found]] = d[found, usable[found].argmax(axis=1)]
+        if k == tree.n:
+            break
+        todo, k = todo[~found], 4 * k
+    return distance
+
+
 def scan_coverage(
     points_mm: npt.ArrayLike | PointCloud,
     surface: Mesh | CadPart | NominalSurface,
@@ -107,6 +130,7 @@ def scan_coverage(
     samples: int = 200_000,
     min_per_face: int = 64,
     rng: np.random.Generator | int | None = None,
+    points_tree: Any = None,
 ) -> CoverageResult:
     """Which CAD areas the scan covers, and the CAD -> scan Hausdorff distance over them.
 
@@ -127,6 +151,10 @@ def scan_coverage(
         Least number of samples on each B-rep face (CadPart only), >= 1.
     rng : numpy.random.Generator or int or None
         Randomness of the sampling (seed it for reproducible results).
+    points_tree : scipy.spatial.cKDTree, optional
+        A KD-tree of the finite rows of ``points_mm``, in their order (e.g.
+        :attr:`asbuilt.segment.cloud.StrayTest.tree`), used for the CAD -> scan distances instead of
+        building one (0.2 s at 1M points); rows without a kept deviation are skipped in its answers.
 
     Returns
     -------
@@ -158,11 +186,15 @@ def scan_coverage(
         raise InvalidValueError(
             f"scan_coverage: deviation has {len(deviation)} rows but there are {points.shape[0]} points"
         )
-    kept = np.isfinite(points).all(axis=1) & deviation.valid_mask
+    finite = np.isfinite(points).all(axis=1)
+    kept = finite & deviation.valid_mask
+    if points_tree is not None and points_tree.n != int(finite.sum()):
+        raise InvalidValueError(
+            f"scan_coverage: points_tree holds {points_tree.n} points but points_mm has {int(finite.sum())} finite rows"
+        )
     if not kept.any():
         raise InputError("scan_coverage: no finite scan point", hint="the scan is empty after clean-up")
     feet = np.asarray(deviation.closest_mm)[kept]
-    raw = points[kept]
 
     nominal = surface.surface if isinstance(surface, NominalSurface) else surface
     mesh = nominal if isinstance(nominal, Mesh) else nominal.mesh
@@ -195,12 +227,13 @@ def scan_coverage(
         weight = np.concatenate(weights)
 
     # sliding-midpoint trees (no median split, no node shrinking) build ~2x faster on a million points.
-    # SciPy builds a tree without the GIL: the raw points' tree is built in a second thread meanwhile
-    # (0.2 s each at 1M points; it is needed unless no sample is covered, which is rare).
+    # SciPy builds a tree without the GIL: the raw points' tree, when not given, is built in a second
+    # thread meanwhile (0.2 s each at 1M points; it is needed unless no sample is covered, which is rare).
     with ThreadPoolExecutor(max_workers=1) as pool:
-        raw_tree_job = pool.submit(cKDTree, raw, balanced_tree=False, compact_nodes=False)
+        raw_tree_job = None if points_tree is not None else \
+            pool.submit(cKDTree, points[kept], balanced_tree=False, compact_nodes=False)
         feet_tree = cKDTree(feet, balanced_tree=False, compact_nodes=False)
-        raw_tree = raw_tree_job.result()
+        raw_tree = None if raw_tree_job is None else raw_tree_job.result()
     if feet.shape[0] >= 2:
         probe = feet if feet.shape[0] <= _SPACING_SAMPLE else feet[gen.choice(feet.shape[0], _SPACING_SAMPLE,
                                                                               replace=False)]
@@ -218,7 +251,10 @@ def scan_coverage(
     covered = foot_distance <= radius
     distance = np.full(sample_points.shape[0], np.inf)
     if covered.any():
-        distance[covered], _ = raw_tree.query(sample_points[covered], workers=-1)
+        if raw_tree is not None:
+            distance[covered], _ = raw_tree.query(sample_points[covered], workers=-1)
+        else:
+            distance[covered] = _nearest_kept(points_tree, ~kept[finite], sample_points[covered])
     covered_pct = float(100.0 * weight[covered].sum() / weight.sum())
     hausdorff = float(distance[covered].max()) if covered.any() else None
     face_pct = None

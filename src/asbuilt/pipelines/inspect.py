@@ -14,6 +14,7 @@ import os
 import time
 import warnings as warnings_module
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -217,7 +218,7 @@ def inspect_scan(
     from asbuilt.register import align_scan_to_cad
     from asbuilt.report.models import InspectionModel
     from asbuilt.report.provenance import provenance
-    from asbuilt.segment import stray_point_mask
+    from asbuilt.segment.cloud import StrayTest
 
     start = time.perf_counter()
     timings: dict[str, float] = {}
@@ -264,7 +265,12 @@ def inspect_scan(
     t = step("alignment", t)
 
     query = np.where(keep[:, None], points_cad, np.nan)
-    deviation = signed_distances(query, surface)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        # the stray test's KD-tree needs only the points: SciPy builds it without the GIL, in a
+        # second thread beside the distances (0.2 s at 1M points)
+        preparing = pool.submit(StrayTest, query)
+        deviation = signed_distances(query, surface)
+        stray_test = preparing.result()
     # stray points near the surface pass the density test of the clean-up; among the points with
     # unusual deviations (beyond 4 robust sigmas), those that lie off their neighbours' surface go
     distance = np.asarray(deviation.distance_mm)
@@ -272,7 +278,7 @@ def inspect_scan(
     spread = 1.4826 * float(np.nanmedian(np.abs(distance - centre)))
     with np.errstate(invalid="ignore"):
         unusual = np.abs(distance - centre) > 4.0 * spread
-    strays = stray_point_mask(query, unusual)
+    strays = stray_test.mask(unusual)
     if strays.any():
         keep = keep & ~strays
         deviation = deviation.excluding(strays)
@@ -280,7 +286,7 @@ def inspect_scan(
     reasons = {**cleanup.reasons, "stray": int(strays.sum())}
     t = step("deviations", t)
 
-    coverage = scan_coverage(query, surface, deviation, rng=gen)
+    coverage = scan_coverage(query, surface, deviation, rng=gen, points_tree=stray_test.tree)
     if coverage.covered_pct < 50.0:
         warnings.append(
             f"the scan covers only {coverage.covered_pct:.1f} % of the CAD surface: statistics describe the "

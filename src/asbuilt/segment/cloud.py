@@ -23,6 +23,7 @@ from asbuilt.geometry._arrays import frozen_array
 __all__ = [
     "CleanupResult",
     "PlaneFit",
+    "StrayTest",
     "VoxelGroups",
     "clean_scan",
     "crop_box_mask",
@@ -438,6 +439,57 @@ class VoxelGroups:
         return np.where(self.group >= 0, voxel_mask[np.maximum(self.group, 0)], False)
 
 
+class StrayTest:
+    """The scan points prepared for :func:`stray_point_mask` (a KD-tree of the finite rows).
+
+    Building the tree is most of the test's cost (0.2 s at a million points) and needs only the
+    points, and SciPy builds it without holding the GIL: a caller can build it in a thread while it
+    computes which points to test.
+
+    Parameters
+    ----------
+    points_mm : (N, 3) float64
+        The points (mm); NaN rows are ignored.
+    """
+
+    def __init__(self, points_mm: npt.ArrayLike) -> None:
+        from scipy.spatial import cKDTree
+
+        self.points, valid = _finite_rows(points_mm)
+        self.valid = valid
+        self.pool = np.flatnonzero(valid)
+        self.tree = cKDTree(self.points[self.pool], balanced_tree=False, compact_nodes=False) \
+            if self.pool.size else None
+
+    def mask(self, candidates: npt.ArrayLike, *, neighbours: int = 12, ratio: float = 8.0) -> np.ndarray:
+        """(N,) bool: the ``candidates`` ((N,) bool) that lie off their neighbours' surface; see
+        :func:`stray_point_mask`."""
+        points, pool = self.points, self.pool
+        test = np.flatnonzero(np.asarray(candidates, dtype=bool) & self.valid)
+        stray = np.zeros(len(points), dtype=bool)
+        if test.size == 0 or pool.size <= neighbours + 1 or self.tree is None:
+            return stray
+        _, index = self.tree.query(points[test], k=neighbours + 1)
+        around = points[pool[index[:, 1:]]]  # (M, k, 3): the nearest other points (the first is the point itself)
+        weight = np.ones(around.shape[:2])
+        for _ in range(2):  # fit, then refit without the neighbours far off the first plane (other strays)
+            total = weight.sum(axis=1)
+            centre = np.einsum("mk,mki->mi", weight, around) / total[:, None]
+            offsets = around - centre[:, None, :]
+            cov = np.einsum("mk,mki,mkj->mij", weight, offsets, offsets) / total[:, None, None]
+            evals, evecs = np.linalg.eigh(cov)
+            normal = evecs[:, :, 0]
+            residual = np.abs(np.einsum("mki,mi->mk", offsets, normal))
+            weight = (residual <= 3.0 * np.median(residual, axis=1, keepdims=True) + 1e-12).astype(np.float64)
+        # the neighbours' spread about the refitted plane: the larger of their RMS (kept ones) and of a
+        # robust scale over all of them, so that trimming a curved patch does not shrink it
+        rms = np.sqrt(np.maximum(evals[:, 0], 0.0))
+        spread = np.maximum(rms, 1.4826 * np.median(residual, axis=1))
+        distance = np.abs(np.einsum("mi,mi->m", points[test] - centre, normal))
+        stray[test] = distance > ratio * np.maximum(spread, 1e-9)
+        return stray
+
+
 def stray_point_mask(
     points_mm: npt.ArrayLike, candidates: npt.ArrayLike, *, neighbours: int = 12, ratio: float = 8.0
 ) -> np.ndarray:
@@ -451,7 +503,8 @@ def stray_point_mask(
     neighbourhood is not flat (an edge, a corner) the spread is large and nothing is flagged.
 
     Written by hand: the engines' outlier filters (statistical, radius) test density only, and a stray
-    point close to a dense surface has a dense neighbourhood.
+    point close to a dense surface has a dense neighbourhood. :class:`StrayTest` prepares the points
+    once (to build the KD-tree in a thread meanwhile, or to test several candidate sets).
 
     Parameters
     ----------
@@ -459,34 +512,10 @@ def stray_point_mask(
     candidates : (N,) bool
         Points to test (e.g. those with unusually large deviations); the others are never flagged.
     """
-    from scipy.spatial import cKDTree
-
     points, valid = _finite_rows(points_mm)
-    test = np.flatnonzero(np.asarray(candidates, dtype=bool) & valid)
-    stray = np.zeros(len(points), dtype=bool)
-    pool = np.flatnonzero(valid)
-    if test.size == 0 or pool.size <= neighbours + 1:
-        return stray
-    tree = cKDTree(points[pool], balanced_tree=False, compact_nodes=False)
-    _, index = tree.query(points[test], k=neighbours + 1)
-    around = points[pool[index[:, 1:]]]  # (M, k, 3): the nearest other points (the first is the point itself)
-    weight = np.ones(around.shape[:2])
-    for _ in range(2):  # fit, then refit without the neighbours far off the first plane (other strays)
-        total = weight.sum(axis=1)
-        centre = np.einsum("mk,mki->mi", weight, around) / total[:, None]
-        offsets = around - centre[:, None, :]
-        cov = np.einsum("mk,mki,mkj->mij", weight, offsets, offsets) / total[:, None, None]
-        evals, evecs = np.linalg.eigh(cov)
-        normal = evecs[:, :, 0]
-        residual = np.abs(np.einsum("mki,mi->mk", offsets, normal))
-        weight = (residual <= 3.0 * np.median(residual, axis=1, keepdims=True) + 1e-12).astype(np.float64)
-    # the neighbours' spread about the refitted plane: the larger of their RMS (kept ones) and of a
-    # robust scale over all of them, so that trimming a curved patch does not shrink it
-    rms = np.sqrt(np.maximum(evals[:, 0], 0.0))
-    spread = np.maximum(rms, 1.4826 * np.median(residual, axis=1))
-    distance = np.abs(np.einsum("mi,mi->m", points[test] - centre, normal))
-    stray[test] = distance > ratio * np.maximum(spread, 1e-9)
-    return stray
+    if not (np.asarray(candidates, dtype=bool) & valid).any():
+        return np.zeros(len(points), dtype=bool)  # no tree needed
+    return StrayTest(points).mask(candidates, neighbours=neighbours, ratio=ratio)
 
 
 def neighbourhood_scale_mm(points_mm: np.ndarray, *, neighbour: int = 8, sample: int = 2000, rng: int = 0) -> float:
