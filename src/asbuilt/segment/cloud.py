@@ -374,11 +374,14 @@ class VoxelGroups:
         index = np.flatnonzero(include)
         # cells start at 1 and the span has a free layer on each side, so that the keys of the
         # 26 neighbours of any cell are distinct and never wrap around (see neighbourhood_counts)
-        cells = np.floor((points[index] - points[index].min(axis=0)) / voxel_mm).astype(np.int64) + 1
-        span = cells.max(axis=0) + 2
+        chosen = points[index]
+        # column by column: numpy's axis-0 min/max over (N, 3) rows is ~8x slower (same values)
+        lowest = np.array([chosen[:, k].min() for k in range(3)])
+        cells = np.floor((chosen - lowest) / voxel_mm).astype(np.int64) + 1
+        span = np.array([cells[:, k].max() for k in range(3)]) + 2
         key = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
         keys, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
-        sums = np.column_stack([np.bincount(inverse, weights=points[index, k], minlength=counts.size)
+        sums = np.column_stack([np.bincount(inverse, weights=chosen[:, k], minlength=counts.size)
                                 for k in range(3)])
         group = np.full(len(points), -1, dtype=np.int64)
         group[index] = inverse
