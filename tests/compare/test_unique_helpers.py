@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from asbuilt.compare._closest import _unique_rows, unique_pairs
+from asbuilt.compare._closest import _unique_rows, unique_pairs, z_order
 from asbuilt.compare._exact import _groups
 
 
@@ -38,3 +38,17 @@ def test_groups_ascending_labels_rows_in_order(rng, high):
     assert [label for label, _ in groups] == sorted(set(labels.tolist()))
     for label, members in groups:
         np.testing.assert_array_equal(members, rows[labels == label])  # in their original order
+
+
+def test_z_order_interleaves_the_cells_bits(rng):
+    # the corners of the unit cube: bit k of the key is axis k's half (x lowest), as in a Morton code
+    corners = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], dtype=np.float64)
+    np.testing.assert_array_equal(np.argsort(z_order(corners)), np.arange(8))
+    assert z_order(corners)[7] == 2**30 - 1  # the far corner: every bit of the 10-bit cells set
+    # neighbours get near keys: sorting by it keeps the points of one octant together
+    points = rng.uniform(0.0, 1.0, (4000, 3))
+    points[:8] = corners  # the box is then [0, 1] exactly, and 0.5 the middle of the grid
+    octant = (points[:, 0] >= 0.5) + 2 * (points[:, 1] >= 0.5) + 4 * (points[:, 2] >= 0.5)
+    ordered = octant[np.argsort(z_order(points))]
+    assert np.count_nonzero(np.diff(ordered)) == 7
+    assert z_order(np.zeros((0, 3))).shape == (0,)

@@ -106,6 +106,8 @@ def z_order(points: np.ndarray, bits: int = 10) -> np.ndarray:
     Sorting queries by it puts neighbouring points next to each other: Open3D's BVH searches run
     ~20-25 % faster on them than on a shuffled scan (the walk down the tree stays in cache).
     """
+    if points.shape[0] == 0:
+        return np.zeros(0, dtype=np.uint32)
     # the box of a strided subsample is enough for an order (a column-wise min/max over a million rows
     # costs as much as the rest); points outside it go to the grid's border cells
     sample = points[:: max(1, points.shape[0] // 4096)]
