@@ -138,6 +138,7 @@ def fit_support_plane(
     gen = np.random.default_rng(rng)
     o3d.utility.random.seed(int(gen.integers(0, 2**31 - 1)))
     all_valid = index
+    valid_points = points[all_valid]  # gathered once: the tests and refits below read them several times
     if index.size > max_ransac_points:
         index = np.sort(gen.choice(index, max_ransac_points, replace=False))
     pool = np.arange(index.size)  # RANSAC candidates: planes rejected so far are taken out
@@ -151,10 +152,10 @@ def fit_support_plane(
             return None
         normal = np.asarray(model[:3], dtype=np.float64)
         normal, offset = normal / np.linalg.norm(normal), float(model[3] / np.linalg.norm(normal))
-        on_plane = np.abs(points[all_valid] @ normal + offset) <= threshold_mm
+        on_plane = np.abs(valid_points @ normal + offset) <= threshold_mm
         rest = np.zeros(len(points), dtype=bool)
         rest[all_valid[~on_plane]] = True
-        plane_pts = points[all_valid[on_plane]]
+        plane_pts = valid_points[on_plane]
         # stray points can only widen the others' footprint: when the plane passes with them, it passes
         if not rest.any() or _supports(plane_pts, points[rest], normal, offset, threshold_mm, gen):
             break
@@ -175,7 +176,7 @@ def fit_support_plane(
     # of the part's walls inside it would lift and tilt the fit.
     band = threshold_mm
     for _ in range(3):
-        plane_pts = points[all_valid[np.abs(points[all_valid] @ normal + offset) <= band]]
+        plane_pts = valid_points[np.abs(valid_points @ normal + offset) <= band]
         centroid = plane_pts.mean(axis=0)
         fitted = np.linalg.svd(plane_pts - centroid, full_matrices=False)[2][2]
         normal = fitted if np.dot(fitted, normal) > 0 else -fitted
