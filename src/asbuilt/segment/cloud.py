@@ -454,6 +454,17 @@ class StrayTest:
     ----------
     points_mm : (N, 3) float64
         The points (mm); NaN rows are ignored.
+
+    Attributes
+    ----------
+    points : (N, 3) float64
+        The points as given (mm).
+    valid : (N,) bool
+        Rows with finite coordinates.
+    pool : (P,) int64
+        Indices of those rows, in order: point ``i`` of the tree is row ``pool[i]``.
+    tree : scipy.spatial.cKDTree or None
+        KD-tree of ``points[pool]``; None when no row is finite.
     """
 
     def __init__(self, points_mm: npt.ArrayLike) -> None:
