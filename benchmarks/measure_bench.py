@@ -2,6 +2,7 @@
 
     python -m benchmarks.measure_bench            # everything; JSON in benchmarks/results/measure.json
     python -m benchmarks.measure_bench --quick    # 4 small photos, no speed curve (development)
+    python -m benchmarks.measure_bench --held-out # the 44 photos drawn with other seeds, accuracy only
     python -m benchmarks.measure_bench --summary-only   # the tables again from results/measure.json
     python -m benchmarks.measure_bench job PHOTO.npz REPEATS   # one speed job in this process (used by the table)
 
@@ -16,6 +17,9 @@ vignetting; about half are JPEG-coded (quality 75–95); the lighting is one of:
 a side light at 35–55° elevation casting hard shadows, a close light with distance fall-off (uneven), or
 two lights. The measurement gets the camera calibration (``--calibration``) and the part's thickness
 (``--thickness``), as a user would give them.
+
+**Held out.** ``--held-out`` draws the same 44 kinds of photo with another seed (``HELD_OUT_SEED``):
+the methods were developed against the photos above, and these tell how far that carries.
 
 **Truth.** The part's exact top profile placed in the world; width and height of its minimum-area
 rectangle (shapely's ``oriented_envelope``), hole diameters. Holes are matched to the measured ones
@@ -57,6 +61,8 @@ import numpy as np
 from benchmarks.common import print_table, run_job, write_results
 
 DATA = Path(os.environ.get("ASBUILT_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+SEED = 2026  # the benchmark photos' seed (with each photo's index)
+HELD_OUT_SEED = 3030  # --held-out: photos no method was tuned on
 SIZES = [(1632, 1224), (2048, 1536), (2304, 1728), (2592, 1944)]  # 2.0, 3.1, 4.0, 5.0 MP
 SPEED_SIZES = [(1632, 1224), (2048, 1536), (2592, 1944)]
 N_ARUCO, N_CIRCLE = 32, 12
@@ -214,8 +220,8 @@ def _lights(kind: str, gen: np.random.Generator, eye: np.ndarray) -> tuple[tuple
             PointLight(np.array([-700 * math.cos(az), -700 * math.sin(az), 1300.0]), 0.35)), 0.25
 
 
-def _case(index: int, *, quick: bool = False) -> dict[str, Any]:
-    """Scene, camera, render options and truth of benchmark photo ``index`` (seeded by it)."""
+def _case(index: int, *, quick: bool = False, seed: int = SEED) -> dict[str, Any]:
+    """Scene, camera, render options and truth of benchmark photo ``index`` (seeded by it and ``seed``)."""
     from asbuilt.frames import Rigid3
     from asbuilt.synth import (
         CircleSticker,
@@ -230,7 +236,7 @@ def _case(index: int, *, quick: bool = False) -> dict[str, Any]:
         world_from_mat_centered,
     )
 
-    gen = np.random.default_rng([2026, index])
+    gen = np.random.default_rng([seed, index])
     circle = index >= N_ARUCO
     kind = KINDS[index % len(KINDS)]
     small = (not circle) and index % 3 == 2  # an A5 mat with 20 mm markers and smaller parts
@@ -508,11 +514,11 @@ def _summary(rows: list[dict[str, Any]], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _accuracy(quick: bool) -> list[dict[str, Any]]:
+def _accuracy(quick: bool, seed: int = SEED) -> list[dict[str, Any]]:
     indices = [0, 7, 10, N_ARUCO + 2] if quick else list(range(N_ARUCO + N_CIRCLE))
     rows = []
     for i in indices:
-        case = _case(i, quick=quick)
+        case = _case(i, quick=quick, seed=seed)
         start = time.perf_counter()
         image = _render(case)
         render_s = time.perf_counter() - start
@@ -771,7 +777,10 @@ def _report(rows: list[dict[str, Any]], speed: list[dict[str, Any]], real: list[
     print(f"\nwrote {path}")
 
 
-def main(quick: bool = False) -> None:
+def main(quick: bool = False, held_out: bool = False) -> None:
+    if held_out:  # the same kinds of photos, seeded apart from the ones the methods were developed on
+        _report(_accuracy(False, HELD_OUT_SEED), [], [], "measure_held_out")
+        return
     rows = _accuracy(quick)
     speed = [] if quick else _speed()
     real = _real()
@@ -792,4 +801,4 @@ if __name__ == "__main__":
     elif "--summary-only" in sys.argv:
         resummarize("measure_quick" if "--quick" in sys.argv else "measure")
     else:
-        main(quick="--quick" in sys.argv)
+        main(quick="--quick" in sys.argv, held_out="--held-out" in sys.argv)
