@@ -166,7 +166,9 @@ def poisson_mesh(points_mm: np.ndarray, *, normals: np.ndarray | None = None,
         pcd.orient_normals_towards_camera_location(view)
     else:
         pcd.normals = o3d.utility.Vector3dVector(np.asarray(normals, dtype=np.float64).reshape(-1, 3))
-    mesh, raw_density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=int(depth))
+    # one thread: Open3D's multi-threaded Poisson crashes the process now and then (isl-org/Open3D#6828, a
+    # segfault seen once in this project's test suite); n_threads=1 is the known cure
+    mesh, raw_density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=int(depth), n_threads=1)
     density = np.asarray(raw_density, dtype=np.float64)
     if density.size and density_quantile > 0:
         cut = float(np.quantile(density, float(density_quantile)))
