@@ -193,3 +193,18 @@ def test_rectangle_takes_its_angle_from_a_long_fitted_edge() -> None:
     r = _min_rect(ring, ring, band_mm=0.6, edges=[(np.array([1.0, 0.0]), 120.0)])
     assert abs(r["angle_deg"]) < 1e-9
     assert abs(r["width_mm"] - 120.0) < 0.01 and abs(r["height_mm"] - 80.0) < 0.01
+
+
+def test_rectangle_never_reaches_beyond_the_located_edge() -> None:
+    """A fitted profile whose junction of two short noisy lines lies 1.5 mm beyond a 40 x 20 mm plate's
+    located edge (as on a side split into many short lines): the rectangle's side stays within half a
+    pixel (band / 12) of the outermost edge point, not at the junction."""
+    from asbuilt.profile.dimensions import _min_rect
+
+    s = np.linspace(0, 1, 400, endpoint=False)[:, None]
+    a, b, c, d = np.array([0, 0.0]), np.array([40.0, 0]), np.array([40.0, 20]), np.array([0, 20.0])
+    edge = np.vstack([a + s * (b - a), b + s[::2] * (c - b), c + s * (d - c), d + s[::2] * (a - d)])
+    fitted = np.vstack([edge[:600], [[30.0, 21.5]], edge[600:]])  # the top side's stray junction
+    r = _min_rect(fitted, edge, band_mm=0.6)
+    assert abs(r["height_mm"] - 20.0) <= 0.05 + 1e-9
+    assert abs(r["width_mm"] - 40.0) < 1e-6

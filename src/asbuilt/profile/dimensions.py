@@ -103,7 +103,9 @@ def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm
     side by that much. Where the ``edge_points`` (the located outline, (M, 2) mm) within ``band_mm`` of
     a side run along at least ``min_support`` of it, that side is a straight edge, and it is placed at
     their median distance (taken again over the points within a third of the band of it); elsewhere (an
-    arc's apex, a corner, a feature standing out by more than the band) the outermost point sets it.
+    arc's apex, a corner, a feature standing out by more than the band) the outermost point sets it. No
+    side lies more than ``band_mm / 12`` (half a pixel at the band of 6 px that is used) beyond the
+    outermost edge point.
 
     ``edges`` are the straight edges' own directions and lengths (:func:`_edge_directions`): the
     rectangle turns onto the longest of them within ``SNAP_DEG`` of one of its sides and at least
@@ -181,7 +183,10 @@ def _sides_on_edges(rect: np.ndarray, edge_points: np.ndarray, band_mm: float, m
     for k, (axis, sign) in enumerate(((0, -1.0), (0, 1.0), (1, -1.0), (1, 1.0))):
         depth = sign * q[:, axis]  # distance outwards along this side's normal
         along = q[:, 1 - axis]
-        outer = sign * bounds[k]
+        # the fitted profile's junctions may reach beyond every located edge point (short noisy lines
+        # meeting far out); the part does not: no side lies beyond them by more than half a pixel
+        outer = min(sign * bounds[k], float(depth.max()) + band_mm / 12.0)
+        bounds[k] = sign * outer
         near = depth >= outer - band_mm
         if near.sum() < 10:
             continue
