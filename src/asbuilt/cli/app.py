@@ -13,12 +13,14 @@ from typing import Annotated
 import typer
 from typer.exceptions import TyperException
 
-from asbuilt import __version__
+from asbuilt import __version__, _open3d_import
 from asbuilt.cli import _console
 from asbuilt.cli.demo import demo_command
 from asbuilt.cli.inspect import inspect_command
 from asbuilt.cli.synth import synth_command
 from asbuilt.errors import EXIT_INTERNAL, EXIT_USAGE, AsbuiltError, AsbuiltWarning
+
+_open3d_import.install()  # before a command imports Open3D
 
 app = typer.Typer(
     name="asbuilt",

@@ -99,6 +99,9 @@ class BackgroundCall:
 
 def _serve() -> None:
     """The child's side: read one call from stdin, answer on the original stdout."""
+    from asbuilt import _open3d_import
+
+    _open3d_import.install()
     answer = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # anything printed from now on goes to stderr
     module, qualname, args, kwargs = pickle.loads(sys.stdin.buffer.read())
