@@ -141,3 +141,20 @@ def test_bad_inputs(inspected: tuple[Path, Path, Path, Rigid3, int], tmp_path: P
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_inspect_runs_blas_on_one_thread(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from threadpoolctl import threadpool_info
+
+    import asbuilt.pipelines.inspect as pipeline
+
+    seen: list[int] = []
+
+    def record(*args: object, **kwargs: object) -> None:
+        seen.extend(lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas")
+        raise InputError("stop here")
+
+    monkeypatch.setattr(pipeline, "inspect_scan", record)
+    assert run(["-q", "inspect", str(tmp_path / "scan.ply"), "--cad", str(tmp_path / "cad.stl"),
+                "--out", str(tmp_path / "out")]) != 0
+    assert seen and set(seen) == {1}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 import numpy as np
@@ -67,3 +68,7 @@ def test_core_free_answers():
     from asbuilt.pipelines.inspect import _core_free
 
     assert _core_free() in (True, False)
+
+
+def test_the_second_process_runs_blas_on_one_thread():
+    assert BackgroundCall(os.getenv, "OPENBLAS_NUM_THREADS").result() == "1"

@@ -67,19 +67,26 @@ def inspect_command(
     json_output: Annotated[bool, typer.Option("--json", help="Print inspection.json on stdout.")] = False,
 ) -> None:
     """Align a scan to its nominal CAD and report signed deviations; exit 10 when the verdict is fail."""
+    from threadpoolctl import threadpool_limits
+
     from asbuilt.compare import Tolerance
     from asbuilt.io.rundir import staged_output_dir
     from asbuilt.pipelines.inspect import inspect_scan, write_inspection
 
     _console.set_json_mode(json_output)
     band = Tolerance.from_options(tolerance, upper_mm=upper, lower_mm=lower)
-    with _console.progress("inspecting") as progress:
-        result = inspect_scan(
-            scan, cad, tolerance=band, units=units, cad_units=cad_units, initial=_read_initial(initial),
-            no_align=no_align, remove_plane=not keep_plane, crop=_parse_box(crop), rng=seed, progress=progress,
-        )
-    with staged_output_dir(out) as staging:
-        write_inspection(staging, result)
+    # numpy's BLAS on one thread: the inspection's products are thin ((N, 3) x (3, 3) at most 6 wide), as
+    # fast on one thread, and a two-thread OpenBLAS waits for its descheduled thread in every call whenever
+    # another process keeps a core busy (the clean-up's, or anyone's): 0.036 vs 0.67 s for one such
+    # product at 1M points on this 2-core machine under load
+    with threadpool_limits(limits=1, user_api="blas"):
+        with _console.progress("inspecting") as progress:
+            result = inspect_scan(
+                scan, cad, tolerance=band, units=units, cad_units=cad_units, initial=_read_initial(initial),
+                no_align=no_align, remove_plane=not keep_plane, crop=_parse_box(crop), rng=seed, progress=progress,
+            )
+        with staged_output_dir(out) as staging:
+            write_inspection(staging, result)
     report = result.report
     for warning in report.warnings:
         _console.warn(warning)

@@ -12,6 +12,10 @@ Protocol: the parent writes ``pickle((module, qualname, args, kwargs))`` to the 
 thread, so that the parent goes on while the child starts); the child answers ``pickle(("ok", value))``
 or ``pickle(("error", exception))`` on its original stdout, with fd 1 pointed at stderr meanwhile so that
 engines printing to stdout cannot corrupt the answer.
+
+The child's BLAS (numpy's OpenBLAS) runs on one thread: the child runs beside its parent, and on a
+machine with as many busy threads as cores a two-thread OpenBLAS waits for its descheduled thread
+in every call (an (N, 3) x (3, 3) product at 1M points: 0.036 s on one thread, 0.67 s on two).
 """
 
 from __future__ import annotations
@@ -45,7 +49,8 @@ class BackgroundCall:
                                protocol=pickle.HIGHEST_PROTOCOL)
         package_root = str(Path(__file__).resolve().parents[2])  # the folder holding asbuilt/
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [package_root,
-                                                                           os.environ.get("PYTHONPATH")]))}
+                                                                           os.environ.get("PYTHONPATH")])),
+               "OPENBLAS_NUM_THREADS": "1"}
         self._process: subprocess.Popen[bytes] | None = None
         try:
             self._process = subprocess.Popen([sys.executable, "-m", "asbuilt.pipelines._worker"],
