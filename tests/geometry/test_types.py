@@ -124,3 +124,15 @@ class TestProfile:
         assert arc.length_mm == pytest.approx(5 * np.pi)
         with pytest.raises(InvalidValueError, match="radius_mm"):
             Circle2D([0, 0], -1.0)
+
+
+def test_finite_rows_and_bounds_skip_rows_with_any_nan(rng):
+    from asbuilt.geometry._arrays import finite_rows
+
+    points = rng.normal(size=(1000, 3))
+    points[rng.choice(1000, 50, replace=False), rng.integers(0, 3, 50)] = np.nan
+    np.testing.assert_array_equal(finite_rows(points), np.isfinite(points).all(axis=1))
+    valid = points[np.isfinite(points).all(axis=1)]
+    low, high = PointCloud(points).bounds_mm()
+    np.testing.assert_array_equal(low, valid.min(axis=0))
+    np.testing.assert_array_equal(high, valid.max(axis=0))

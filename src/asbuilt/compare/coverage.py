@@ -26,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from asbuilt.errors import InputError, InvalidValueError
+from asbuilt.geometry._arrays import finite_rows
 from asbuilt.geometry.mesh import Mesh
 from asbuilt.geometry.pointcloud import PointCloud
 
@@ -186,7 +187,7 @@ def scan_coverage(
         raise InvalidValueError(
             f"scan_coverage: deviation has {len(deviation)} rows but there are {points.shape[0]} points"
         )
-    finite = np.isfinite(points).all(axis=1)
+    finite = finite_rows(points)
     kept = finite & deviation.valid_mask
     if points_tree is not None and points_tree.n != int(finite.sum()):
         raise InvalidValueError(

@@ -29,7 +29,7 @@ import numpy.typing as npt
 
 from asbuilt.compare._closest import z_order
 from asbuilt.errors import InputError, InvalidValueError
-from asbuilt.geometry._arrays import frozen_array
+from asbuilt.geometry._arrays import finite_rows, frozen_array
 from asbuilt.geometry.mesh import Mesh
 from asbuilt.geometry.pointcloud import PointCloud
 
@@ -215,7 +215,7 @@ def signed_distances(
     if not isinstance(chunk, int | np.integer) or chunk <= 0:
         raise InvalidValueError(f"signed_distances: chunk must be a positive integer, got {chunk!r}")
     points = _points_array(points_mm)
-    valid = np.isfinite(points).all(axis=1)
+    valid = finite_rows(points)
     if not valid.any():
         raise InputError(
             f"signed_distances: all {points.shape[0]} scan points are NaN (no measured point)",

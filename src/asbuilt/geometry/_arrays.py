@@ -16,6 +16,18 @@ from asbuilt.errors import InvalidValueError
 ShapeSpec = Sequence[int | None]
 
 
+def finite_rows(points: np.ndarray) -> np.ndarray:
+    """(N,) bool: the rows of an (N, k) float array whose k values are all finite.
+
+    Column by column: ``np.isfinite(points).all(axis=1)`` reduces every short row on its own, ~5x
+    slower (16 vs 3 ms for 1M points of 3 coordinates).
+    """
+    valid = np.isfinite(points[:, 0])
+    for k in range(1, points.shape[1]):
+        valid &= np.isfinite(points[:, k])
+    return valid
+
+
 def _shape_text(shape: ShapeSpec) -> str:
     parts = ["N" if s is None else str(s) for s in shape]
     return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"

@@ -35,6 +35,7 @@ import numpy as np
 
 from asbuilt.errors import AsbuiltWarning, InputError, InvalidValueError
 from asbuilt.geometry import PointCloud
+from asbuilt.geometry._arrays import finite_rows
 from asbuilt.io._files import PathLike, engine_errors, expect_kind, format_of, input_file, output_file, write_errors
 from asbuilt.io._ply import RESERVED, colors_to_uint8, field_name, read_ply, write_ply
 from asbuilt.io._text import format_text_points, read_text_points
@@ -124,7 +125,7 @@ def _to_cloud(
 ) -> PointCloud:
     """Build the cloud: non-finite rows become NaN rows; no finite point is an error."""
     points_mm = np.array(points_mm, dtype=np.float64)
-    bad = ~np.isfinite(points_mm).all(axis=1)
+    bad = ~finite_rows(points_mm)
     points_mm[bad] = np.nan
     if bad.all():
         raise InputError(

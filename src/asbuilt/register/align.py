@@ -45,6 +45,7 @@ import numpy.typing as npt
 
 from asbuilt.errors import InputError, RegistrationError
 from asbuilt.frames import Rigid3
+from asbuilt.geometry._arrays import finite_rows
 from asbuilt.geometry.mesh import Mesh
 from asbuilt.geometry.pointcloud import PointCloud
 from asbuilt.register._surface import MeshSurface
@@ -208,7 +209,7 @@ def _scan_points(scan: PointCloud | npt.ArrayLike) -> np.ndarray:
     points = scan.points_mm if isinstance(scan, PointCloud) else np.asarray(scan, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
         raise InputError(f"scan: expected (N, 3) points, got shape {points.shape}")
-    finite = points[np.isfinite(points).all(axis=1)]
+    finite = points[finite_rows(points)]
     if finite.shape[0] < 6:
         raise InputError(
             f"scan: {finite.shape[0]} finite point(s); at least 6 are needed to align it",

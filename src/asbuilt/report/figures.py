@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from asbuilt.geometry._arrays import finite_rows
+
 __all__ = ["ColorScale", "colors_for", "histogram_png", "snapshots_png"]
 
 _EXCLUDED_RGB = np.array([150, 150, 150], np.uint8)
@@ -247,7 +249,7 @@ def snapshots_png(points_mm: npt.ArrayLike, distance_mm: npt.ArrayLike, scale: C
 
     points = np.asarray(points_mm, dtype=np.float64)
     d = np.asarray(distance_mm, dtype=np.float64)
-    finite = np.isfinite(points).all(axis=1) & np.isfinite(d)  # excluded points (table, clutter) not drawn
+    finite = finite_rows(points) & np.isfinite(d)  # excluded points (table, clutter) not drawn
     points, d = points[finite], d[finite]
     if len(points) > max_points:
         pick = np.random.default_rng(rng).choice(len(points), max_points, replace=False)

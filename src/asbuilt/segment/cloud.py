@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from asbuilt.errors import InputError, InvalidValueError
-from asbuilt.geometry._arrays import frozen_array
+from asbuilt.geometry._arrays import finite_rows, frozen_array
 
 __all__ = [
     "CleanupResult",
@@ -42,7 +42,7 @@ def _finite_rows(points_mm: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     points = np.asarray(points_mm, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
         raise InvalidValueError(f"points_mm: expected shape (N, 3), got {points.shape}")
-    valid = np.asarray(np.isfinite(points).all(axis=1))
+    valid = finite_rows(points)
     return points, valid
 
 
@@ -541,7 +541,7 @@ def neighbourhood_scale_mm(points_mm: np.ndarray, *, neighbour: int = 8, sample:
     """
     from scipy.spatial import cKDTree
 
-    points = points_mm[np.isfinite(points_mm).all(axis=1)]
+    points = points_mm[finite_rows(points_mm)]
     if len(points) <= neighbour:
         raise InputError(f"need more than {neighbour} points to estimate the point spacing, got {len(points)}")
     tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
