@@ -82,20 +82,22 @@ def closest_on_triangles(
         default=INTERIOR,
     ).astype(np.int8)
 
-    # barycentric weights (v on b, w on c) of the foot for every region
+    # barycentric weights (v on b, w on c) of the foot: inside the triangle from the areas; on an edge or a
+    # vertex from that feature, computed for those queries only (a few %: 50 -> 39 ms at 262k queries)
     with np.errstate(divide="ignore", invalid="ignore"):
         denom = va + vb + vc
         v = np.where(denom != 0.0, vb / denom, 0.0)
         w = np.where(denom != 0.0, vc / denom, 0.0)
-        t_ab = np.where(d1 - d3 != 0.0, d1 / (d1 - d3), 0.0)
-        t_ac = np.where(d2 - d6 != 0.0, d2 / (d2 - d6), 0.0)
-        s_bc = (d4 - d3) + (d5 - d6)
-        t_bc = np.where(s_bc != 0.0, (d4 - d3) / s_bc, 0.0)
-    zero = np.zeros_like(v)
-    v = np.select([feature == VERTEX_A, feature == VERTEX_B, feature == VERTEX_C, feature == EDGE_AB,
-                   feature == EDGE_CA, feature == EDGE_BC], [zero, zero + 1.0, zero, t_ab, zero, 1.0 - t_bc], v)
-    w = np.select([feature == VERTEX_A, feature == VERTEX_B, feature == VERTEX_C, feature == EDGE_AB,
-                   feature == EDGE_CA, feature == EDGE_BC], [zero, zero, zero + 1.0, zero, t_ac, t_bc], w)
+        rest = np.flatnonzero(feature != INTERIOR)
+        if rest.size:
+            d1, d2, d3, d4, d5, d6 = (d[rest] for d in (d1, d2, d3, d4, d5, d6))
+            t_ab = np.where(d1 - d3 != 0.0, d1 / (d1 - d3), 0.0)
+            t_ac = np.where(d2 - d6 != 0.0, d2 / (d2 - d6), 0.0)
+            s_bc = (d4 - d3) + (d5 - d6)
+            t_bc = np.where(s_bc != 0.0, (d4 - d3) / s_bc, 0.0)
+            f = feature[rest]
+            v[rest] = np.select([f == EDGE_AB, f == EDGE_BC, f == VERTEX_B], [t_ab, 1.0 - t_bc, 1.0], 0.0)
+            w[rest] = np.select([f == EDGE_CA, f == EDGE_BC, f == VERTEX_C], [t_ac, t_bc, 1.0], 0.0)
     foot = a + v[:, None] * ab + w[:, None] * ac
     return foot, feature
 

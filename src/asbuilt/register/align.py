@@ -181,7 +181,8 @@ def _score(
     covered = np.empty((len(results), cad_samples.shape[0]))
     for k, r in enumerate(results):
         tree = cKDTree(r.cad_from_scan.apply(points))
-        dist, _ = tree.query(cad_samples, distance_upper_bound=cover_mm, workers=-1)
+        # one thread: at 4000 samples starting a second costs more than it saves (0.8-2.4 vs 2.7-4 ms)
+        dist, _ = tree.query(cad_samples, distance_upper_bound=cover_mm)
         covered[k] = np.isfinite(dist)
     score = per_point.mean(axis=1) + W_COVERAGE * (1.0 - covered.mean(axis=1))
     return _Scored(score, per_point, covered)
