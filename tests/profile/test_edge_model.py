@@ -69,7 +69,7 @@ def test_a_step_found_on_a_shadows_outer_edge_moves_onto_the_part(shadow_level: 
     image = np.repeat(np.broadcast_to(grey, (80, 120))[..., None], 3, axis=2) + rng.normal(0, 0.003, (80, 120, 3))
     y = np.arange(20.0, 60.0)
     points = np.column_stack([np.full(len(y), outer), y])
-    mm, on_top = outline_to_mm(image.astype(np.float32), points, np.tile([1.0, 0.0], (len(y), 1)),
+    mm, on_top, _ = outline_to_mm(image.astype(np.float32), points, np.tile([1.0, 0.0], (len(y), 1)),
                                _mapping_from_far_above(), 5.0)  # type: ignore[arg-type]
     assert on_top.all()
     assert abs(float(np.median(mm[:, 0])) - (edge if moved else outer)) < 0.1
@@ -95,7 +95,7 @@ def test_a_shadow_as_dark_as_the_part_is_told_from_it_by_colour(part: tuple[floa
     image = np.broadcast_to(image, (80, 120, 3)) + rng.normal(0, 0.003, (80, 120, 3))
     y = np.arange(20.0, 60.0)
     points = np.column_stack([np.full(len(y), outer + 0.2), y])
-    mm, _ = outline_to_mm(image.astype(np.float32), points, np.tile([1.0, 0.0], (len(y), 1)),
+    mm, _, _ = outline_to_mm(image.astype(np.float32), points, np.tile([1.0, 0.0], (len(y), 1)),
                           _mapping_from_far_above(), 5.0)  # type: ignore[arg-type]
     assert abs(float(np.median(mm[:, 0])) - (edge if moved else outer + 0.2)) < 0.2
 

@@ -18,12 +18,13 @@ import numpy as np
 
 from asbuilt.calibrate.plane import PlaneMapping
 
-__all__ = ["outline_to_mm", "parallax_px", "ring_to_mm"]
+__all__ = ["outline_to_mm", "parallax_px", "readings_possible", "ring_to_mm"]
 
 MAX_MERGED_WALL_PX = 4.0  # walls up to this wide merge with the blur into one step: their crease is fitted
 MAX_SLIDE_PX = 6.0  # parallax along the edge (px) up to which a merged wall's crease is read on the top face
 SHADOW_REACH_PX = 4.5  # how far inside the step found the part's own edge is looked for, past a shadow band
 SHADOW_DARKER = 0.1  # a shadow band is darker than the lit table beyond it by at least this share
+PARTNER_TOL_PX = 1.0  # how far outside the outline a point's partner at the other height may fall (noise)
 
 
 def ring_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping, thickness_mm: float = 0.0
@@ -56,9 +57,37 @@ def parallax_px(points_px: np.ndarray, mapping: PlaneMapping, thickness_mm: floa
     return mapping.px_from_plane(mapping.to_plane(pts, thickness_mm), 0.0) - mapping.undistort(pts)
 
 
+def readings_possible(outline_px: np.ndarray, points_px: np.ndarray, parallax: np.ndarray, *,
+                      foot_px: np.ndarray | None = None, tol_px: float = PARTNER_TOL_PX
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Which heights the points ``points_px`` (N, 2) px of a part's outline in view (a closed ring,
+    ``outline_px`` (M, 2) px) can be read at: ``(top (N,) bool, foot (N,) bool)``; ``foot_px`` (N, 2),
+    where the point read at the foot is another (a crease fitted inside it), defaults to ``points_px``.
+
+    All of the part lies inside its outline in view. A point on the top edge has its foot, the same
+    table point at ``z = 0``, at ``x + p`` (``p`` (N, 2): :func:`parallax_px`), and a point on the foot
+    has its top edge at ``x - p``; a reading is possible only where that partner lies inside the outline
+    or at most ``tol_px`` outside it. Where the wall turns from hidden to in view, the outline runs along
+    the image of the part's vertical corner edge, a segment ``|p|`` long whose points pass neither test:
+    read at either height they land outside the part by up to ``|p|``.
+    """
+    import cv2
+
+    ring = np.ascontiguousarray(outline_px, dtype=np.float32).reshape(-1, 1, 2)
+    pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+    foot = pts if foot_px is None else np.asarray(foot_px, dtype=np.float64).reshape(-1, 2)
+    off = np.asarray(parallax, dtype=np.float64).reshape(-1, 2)
+
+    def inside(q: np.ndarray) -> np.ndarray:  # OpenCV's signed distance to a polygon, one point per call
+        return np.array([cv2.pointPolygonTest(ring, (float(a), float(b)), True) >= -tol_px for a, b in q], bool)
+
+    return inside(pts + off), inside(foot - off)
+
+
 def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping,
-                  thickness_mm: float) -> tuple[np.ndarray, np.ndarray]:
-    """A part's refined outline (N, 2) px with outward normals -> ``(points (N, 2) mm, on_top (N,) bool)``.
+                  thickness_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A part's refined outline (N, 2) px with outward normals -> ``(points (M, 2) mm, on_top (M,) bool,
+    kept (N,) bool)``: the points read, each at its face's height, and which of the N they are.
 
     :func:`ring_to_mm` reads each step found as the top edge where the wall is hidden and as the wall's
     foot where it is in view. A wall narrower than ``MAX_MERGED_WALL_PX`` merges with the blur into one
@@ -72,6 +101,13 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     moved in onto the part's (:func:`~asbuilt.profile.outline.step_inside_dark_band`), and where that band is
     about as dark as the part, onto the place where the part's colour ends
     (:func:`~asbuilt.profile.outline.part_colour_ends_inside`).
+
+    The wall's sign comes from the outline's normals, which wobble by 10-20 degrees along a side (they
+    are the mask's); where the parallax is 20-30 px that flips the sign on walls up to ~8 px wide, and
+    the outline passes along the image of each vertical corner edge, whose points lie at neither height.
+    So each reading is checked against the outline itself (:func:`readings_possible`): a point whose
+    partner at the other height falls outside the outline is read at the other height if that one is
+    possible, and left out if neither is.
     """
     from asbuilt.profile.edge_model import fit_crease
     from asbuilt.profile.outline import part_colour_ends_inside, step_inside_dark_band
@@ -98,4 +134,23 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
         inside = part_colour_ends_inside(linear, inside, nrm[hidden], reach_px=SHADOW_REACH_PX,
                                          darker=SHADOW_DARKER)
         mm[hidden] = mapping.to_plane(inside, thickness_mm)
-    return mm, on_top
+    if thickness_mm <= 0.0:
+        return mm, on_top, np.ones(len(pts), bool)
+    # the point read at the top and the outline in view, in the image: both moved past a shadow; a
+    # crease fitted, and the foot beyond it
+    seen, outline = pts.copy(), pts.copy()
+    read_top = on_top.copy()
+    if hidden.size:
+        seen[hidden] = outline[hidden] = inside
+        read_top[hidden] = True
+    if fit.size:
+        seen[fit[agree]] = crease[agree]
+        outline[fit[agree]] = crease[agree] + wall[fit[agree], None] * nrm[fit[agree]]
+    top_ok, foot_ok = readings_possible(outline, seen, offset, foot_px=outline)
+    to_top = np.flatnonzero(~read_top & top_ok & ~foot_ok)
+    to_foot = np.flatnonzero(read_top & foot_ok & ~top_ok)
+    mm[to_top] = mapping.to_plane(seen[to_top], thickness_mm)
+    mm[to_foot] = mapping.to_plane(outline[to_foot], 0.0)
+    on_top[to_top], on_top[to_foot] = True, False
+    kept = top_ok | foot_ok
+    return mm[kept], on_top[kept], kept

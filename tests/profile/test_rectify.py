@@ -1,0 +1,70 @@
+"""Edge points in view -> the part's outline on the table, each read at its face's height."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from shapely import MultiPoint, Polygon, points
+
+from asbuilt.calibrate.plane import PlaneMapping
+from asbuilt.profile.rectify import outline_to_mm
+
+THICKNESS = 10.0
+SQUARE = np.array([[150.0, 150.0], [250.0, 150.0], [250.0, 250.0], [150.0, 250.0]])  # mm on the table
+
+
+def _mapping(nadir: tuple[float, float]) -> PlaneMapping:
+    """Pixels = mm on the table, camera 300 mm above ``nadir``: 8-12 px of parallax at the square."""
+    return PlaneMapping(np.eye(3), 0.0, np.array([nadir[0], nadir[1], 300.0]), True, None, "board", 1.0, 0.0, True)
+
+
+def _outline_in_view(mapping: PlaneMapping) -> tuple[np.ndarray, np.ndarray]:
+    """The block's outline in view (the hull of its top face's and its foot's images) sampled 1 px apart,
+    counter-clockwise, with the outward normals of its sides: ``(points (N, 2), normals (N, 2))``."""
+    hull = MultiPoint(np.vstack([SQUARE, mapping.px_from_plane(SQUARE, THICKNESS)])).convex_hull
+    ring = np.asarray(hull.exterior.coords)
+    pts, nrm = [], []
+    for a, b in itertools.pairwise(ring):
+        n = max(2, int(np.linalg.norm(b - a)))
+        t = (np.arange(n) + 0.5) / n
+        pts.append(a + t[:, None] * (b - a))
+        d = (b - a) / np.linalg.norm(b - a)
+        nrm.append(np.tile([d[1], -d[0]], (n, 1)))  # outward for a counter-clockwise ring
+    return np.vstack(pts), np.vstack(nrm)
+
+
+def _photo(mapping: PlaneMapping) -> np.ndarray:
+    """(280, 280, 3) linear photo of the block: grey top face, dark wall, bright table, blurred 1 px."""
+    import cv2
+
+    scale = 4
+    image = np.full((280 * scale, 280 * scale, 3), 0.7, np.float32)
+    hull = MultiPoint(np.vstack([SQUARE, mapping.px_from_plane(SQUARE, THICKNESS)])).convex_hull
+    for ring, level in ((np.asarray(hull.exterior.coords), 0.15), (mapping.px_from_plane(SQUARE, THICKNESS), 0.35)):
+        corners = np.rint(((ring + 0.5) * scale - 0.5) * 16).astype(np.int32).reshape(-1, 1, 2)
+        cv2.fillPoly(image, [corners], (level, level, level), lineType=cv2.LINE_8, shift=4)
+    small = cv2.resize(image, (280, 280), interpolation=cv2.INTER_AREA)
+    return np.asarray(cv2.GaussianBlur(small, (0, 0), 1.0), dtype=np.float32)
+
+
+@pytest.mark.parametrize("nadir", [(0.0, 210.0), (200.0, -60.0), (-40.0, -40.0)])
+def test_no_point_is_read_off_the_part_with_wobbling_normals(nadir: tuple[float, float],
+                                                            rng: np.random.Generator) -> None:
+    """A 10 mm block seen with 8-12 px of parallax, its outline's normals off by up to 20 degrees (as the
+    mask's are): the wall's sign from them flips on sides seen nearly edge-on, and the outline runs
+    along the images of two vertical corner edges, whose points lie at neither height. Every point kept
+    lies on the block's outline to 1 px, none is read 2 px or more off it (up to 12 px before the
+    readings were checked against the outline), and the points left out are few."""
+    mapping = _mapping(nadir)
+    pts, nrm = _outline_in_view(mapping)
+    turn = np.radians(rng.uniform(-20.0, 20.0, len(pts)))
+    c, s = np.cos(turn), np.sin(turn)
+    wobbly = np.column_stack([c * nrm[:, 0] - s * nrm[:, 1], s * nrm[:, 0] + c * nrm[:, 1]])
+    mm, on_top, kept = outline_to_mm(_photo(mapping), pts, wobbly, mapping, THICKNESS)
+    off = np.asarray(Polygon(SQUARE).exterior.distance(points(mm)))
+    assert len(mm) == kept.sum() == len(on_top)
+    assert off.max() < 2.0
+    assert np.median(off) < 0.05
+    assert kept.mean() > 0.9
