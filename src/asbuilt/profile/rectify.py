@@ -14,6 +14,8 @@ narrow enough to merge with the blur, :func:`outline_to_mm` fits its crease inst
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from asbuilt.calibrate.plane import PlaneMapping
@@ -57,6 +59,38 @@ def parallax_px(points_px: np.ndarray, mapping: PlaneMapping, thickness_mm: floa
     return mapping.px_from_plane(mapping.to_plane(pts, thickness_mm), 0.0) - mapping.undistort(pts)
 
 
+def _near_or_inside(ring: np.ndarray, tol_px: float) -> Callable[[np.ndarray], np.ndarray]:
+    """A test ``q (K, 2) px -> (K,) bool``: inside the closed ``ring`` (M, 2) px or within ``tol_px`` (>= 0.75) of it.
+
+    Inside is read off the ring filled on the pixel grid (``cv2.fillPoly``, 1/16 px vertices); a point
+    whose pixel centre is on the other side of the ring is within 0.71 px of it, so the distance to the
+    ring (a KD-tree of its edges sampled every 0.25 px) settles it. Exact for ``tol_px >= 0.75``, and
+    linear in the ring's and the queries' sizes, where a polygon test per point is quadratic.
+    """
+    import cv2
+    from scipy.spatial import cKDTree
+
+    lo = np.floor(ring.min(axis=0)) - 2.0
+    size = np.ceil(ring.max(axis=0) - lo).astype(int) + 3
+    filled = np.zeros((size[1], size[0]), np.uint8)
+    cv2.fillPoly(filled, [np.rint((ring - lo) * 16.0).astype(np.int32).reshape(-1, 1, 2)], 1, cv2.LINE_8, 4)
+    edge = np.vstack([ring[1:], ring[:1]]) - ring
+    steps = np.maximum(1, np.ceil(np.linalg.norm(edge, axis=1) / 0.25)).astype(int)
+    start = np.repeat(np.arange(len(ring)), steps)
+    frac = (np.arange(steps.sum()) - np.repeat(np.cumsum(steps) - steps, steps)) / np.repeat(steps, steps)
+    tree = cKDTree(ring[start] + frac[:, None] * edge[start])
+
+    def test(q: np.ndarray) -> np.ndarray:
+        cell = np.rint(q - lo).astype(int)
+        on_grid = (cell[:, 0] >= 0) & (cell[:, 1] >= 0) & (cell[:, 0] < size[0]) & (cell[:, 1] < size[1])
+        hit = np.zeros(len(q), bool)
+        hit[on_grid] = filled[cell[on_grid, 1], cell[on_grid, 0]] > 0
+        near = tree.query(q, distance_upper_bound=tol_px)[0] <= tol_px
+        return hit | near
+
+    return test
+
+
 def readings_possible(outline_px: np.ndarray, points_px: np.ndarray, parallax: np.ndarray, *,
                       foot_px: np.ndarray | None = None, tol_px: float = PARTNER_TOL_PX
                       ) -> tuple[np.ndarray, np.ndarray]:
@@ -71,16 +105,10 @@ def readings_possible(outline_px: np.ndarray, points_px: np.ndarray, parallax: n
     the image of the part's vertical corner edge, a segment ``|p|`` long whose points pass neither test:
     read at either height they land outside the part by up to ``|p|``.
     """
-    import cv2
-
-    ring = np.ascontiguousarray(outline_px, dtype=np.float32).reshape(-1, 1, 2)
     pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
     foot = pts if foot_px is None else np.asarray(foot_px, dtype=np.float64).reshape(-1, 2)
     off = np.asarray(parallax, dtype=np.float64).reshape(-1, 2)
-
-    def inside(q: np.ndarray) -> np.ndarray:  # OpenCV's signed distance to a polygon, one point per call
-        return np.array([cv2.pointPolygonTest(ring, (float(a), float(b)), True) >= -tol_px for a, b in q], bool)
-
+    inside = _near_or_inside(np.asarray(outline_px, dtype=np.float64).reshape(-1, 2), tol_px)
     return inside(pts + off), inside(foot - off)
 
 
