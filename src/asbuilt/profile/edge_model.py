@@ -39,17 +39,12 @@ _SIGMAS = (0.6, 0.75, 0.9, 1.05, 1.25, 1.5, 1.8, 2.2)  # blur trials, px
 _SHADOWS = (0.0, 1.0, 2.0, 3.0, 4.0)  # widths (px) of a shadow band beyond the foot tried
 
 
-def _sse(profiles: np.ndarray, x: np.ndarray, e: np.ndarray, wall: np.ndarray, sigma: float, shadow: float
-         ) -> np.ndarray:
-    """Residual sum of squares (N,) of the best levels for creases at ``e (N,)``, walls ``wall (N,)`` px and
-    a shadow band ``shadow`` px wide beyond the foot."""
-    from scipy.special import ndtr
-
-    u0 = ndtr((x[None, :] - e[:, None]) / sigma)
-    u1 = ndtr((x[None, :] - (e + wall)[:, None]) / sigma)
-    u2 = ndtr((x[None, :] - (e + wall + shadow)[:, None]) / sigma)
-    basis = np.stack([1.0 - u0, u0 - u1, u1 - u2, u2], axis=2)  # (N, S, 4): top face, wall, shadow, table
-    gram = basis.transpose(0, 2, 1) @ basis + _RIDGE * x.size * np.eye(4)
+def _sse(profiles: np.ndarray, u0: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
+    """Residual sum of squares (N,) of the best levels, given the blurred steps (cumulative Gaussians)
+    at the crease ``u0`` (S,), the foot ``u1`` (N, S) and the shadow's outer edge ``u2`` (N, S)."""
+    b0 = np.broadcast_to(1.0 - u0, u1.shape)
+    basis = np.stack([b0, u0 - u1, u1 - u2, u2], axis=2)  # (N, S, 4): top face, wall, shadow, table
+    gram = basis.transpose(0, 2, 1) @ basis + _RIDGE * u1.shape[1] * np.eye(4)
     rhs = basis.transpose(0, 2, 1) @ profiles  # (N, 4, C)
     levels = np.linalg.solve(gram, rhs)
     return np.sum(profiles * profiles, axis=(1, 2)) - np.sum(levels * rhs, axis=(1, 2))
@@ -58,10 +53,26 @@ def _sse(profiles: np.ndarray, x: np.ndarray, e: np.ndarray, wall: np.ndarray, s
 def _search(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, sigma: float, grid: np.ndarray,
             reach_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Best crease per point on ``grid`` (px, relative to the point; no deeper than its wall + ``reach_px``),
-    refined by a parabola: ``(e (N,), sse (N,), inside (N,) bool: the minimum is not at the range's end)``."""
-    n = len(profiles)
-    table = np.min([np.stack([_sse(profiles, x, np.full(n, g), wall, sigma, s) for g in grid]) for s in _SHADOWS],
-                   axis=0)  # (G, N): the best shadow width for each crease position
+    refined by a parabola: ``(e (N,), sse (N,), inside (N,) bool: the minimum is not at the range's end)``.
+
+    The crease grid, the samples and the shadow widths lie on one lattice of ``_STEP_PX``, so every
+    blurred step is a slice of one cumulative Gaussian per point, evaluated once on that lattice (the
+    search tries ~150 crease and shadow pairs)."""
+    from scipy.special import ndtr
+
+    n, size = len(profiles), len(x)
+    lag = [round(s / _STEP_PX) for s in _SHADOWS]
+    first = float(x[0] - grid[-1]) - max(_SHADOWS)  # the lattice of x - e - shadow, from its lowest value
+    lattice = first + _STEP_PX * np.arange(size + len(grid) + max(lag))
+    crease_step = ndtr(lattice / sigma)
+    foot_step = ndtr((lattice[None, :] - wall[:, None]) / sigma)  # (N, L)
+    top = max(lag)
+    rows = []
+    for j in range(len(grid)):
+        at = len(grid) - 1 - j + top  # lattice index of x[0] - grid[j]
+        u0, u1 = crease_step[at:at + size], foot_step[:, at:at + size]
+        rows.append(np.min([_sse(profiles, u0, u1, foot_step[:, at - k:at - k + size]) for k in lag], axis=0))
+    table = np.stack(rows)  # (G, N): the best shadow width for each crease position
     table[grid[:, None] < -(wall[None, :] + reach_px)] = np.inf  # deeper inside than this point's wall
     j = np.argmin(table, axis=0)
     cols = np.arange(n)
