@@ -35,7 +35,9 @@ height and ``fitEllipse`` of each hole contour for diameters.
 **Speed.** ``measure_photo`` on one core (``sched_setaffinity``, one OpenCV thread) in a fresh process
 per size (its peak RSS is its own), 2, 3 and 5 MP, median of repeats; the CAD export of the run folder
 (``write_measurement``: DXF, SVG, STEP, STL, macros, overlay, report) timed separately; the peer's time
-on the same photo (its reference detection is ours, so it is counted in both).
+on the same photo (its reference detection is ours, so it is counted in both). The speed scene's walls
+are hidden (no crease fit), so the accuracy pass's own times, every photo of every kind, are also
+tabled by size (wall-clock, both cores free).
 
 **Real photos.** ``../shared/data``: the ChArUco view ``choriginal.jpg`` rectified by its own ArUco
 markers (our ``--markers`` path: edge-refined marker corners, homography) and the 40 mm squares
@@ -733,12 +735,25 @@ def _by_light(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def _times_by_size(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Seconds per photo over the whole accuracy set, by photo size: every kind of part and light, not
+    only the speed scene (a plate lit beside the camera, whose walls are hidden and need no crease fit).
+    Wall-clock in this process, with both cores free for OpenCV's threads."""
+    out = []
+    for size in sorted({r["size"] for r in rows if "seconds_2cores" in r}, key=lambda v: int(v.split("x")[0])):
+        t = sorted(r["seconds_2cores"] for r in rows if r["size"] == size and "seconds_2cores" in r)
+        out.append({"size": size, "photos": len(t), "median_s": statistics.median(t), "max_s": t[-1],
+                    "over_1s": sum(v > 1.0 for v in t)})
+    return out
+
+
 def _report(rows: list[dict[str, Any]], speed: list[dict[str, Any]], real: list[dict[str, Any]], name: str) -> None:
     """Summarise, write ``benchmarks/results/NAME.json`` and print the tables."""
     summary: dict[str, Any] = {"asbuilt": _summary(rows), "opencv_otsu": _summary(rows, "otsu_"),
                                "opencv_canny": _summary(rows, "canny_"), "by_light": _by_light(rows),
                                "failures": [{"index": r["index"], "failed": r["failed"]}
-                                            for r in rows if "failed" in r]}
+                                            for r in rows if "failed" in r],
+                               "seconds_by_size": _times_by_size(rows)}
     if speed:
         three = next(r for r in speed if r["size"] == "2048x1536")
         summary["speed_3mp"] = {k: three[k] for k in ("measure_s", "opencv_peer_s", "ratio_to_opencv", "cad_export_s",
@@ -766,6 +781,8 @@ def _report(rows: list[dict[str, Any]], speed: list[dict[str, Any]], real: list[
                  "hole_d_med_<=0.12mm/px", "holes", "false_holes", "false_parts"])
     print_table("median |relative error| of width and height by lighting", summary["by_light"],
                 ["light", "asbuilt_photos", "asbuilt_median_rel_%", "otsu_photos", "otsu_median_rel_%"])
+    print_table("seconds per photo over the accuracy set (all parts and lights; both cores, wall-clock)",
+                summary["seconds_by_size"], ["size", "photos", "median_s", "max_s", "over_1s"])
     if speed:
         print_table("speed on one core (median of repeats; fresh process per size)", speed,
                     ["size", "measure_s", "s_per_mp", "reference_s", "opencv_peer_s", "ratio_to_opencv",
