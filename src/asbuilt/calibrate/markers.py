@@ -82,7 +82,7 @@ def refine_marker_corners(channel: np.ndarray, corners_px: np.ndarray, intrinsic
         if intrinsics is not None and intrinsics.has_distortion:
             refined = intrinsics.undistort_points(refined)
         m = refined.mean(axis=0)
-        _, _, vt = np.linalg.svd(refined - m)
+        _, _, vt = np.linalg.svd(refined - m, full_matrices=False)
         d = vt[0]
         lines.append((m, d))
     out = np.empty((4, 2))
