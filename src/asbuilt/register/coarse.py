@@ -146,6 +146,26 @@ def _fpfh(points: np.ndarray, voxel_mm: float) -> tuple[Any, Any]:
     return pcd, feature
 
 
+def _feature_matches(scan_feature: Any, cad_feature: Any) -> np.ndarray:
+    """(k, 2) int32 (scan, CAD) index pairs of nearest FPFH features, Open3D's mutual-filter rule.
+
+    As in ``registration_ransac_based_on_feature_matching(mutual_filter=True)``: the mutual nearest
+    neighbours when they are at least a tenth of the scan points, else every scan point's nearest CAD
+    feature.
+    """
+    from scipy.spatial import cKDTree
+
+    fs = np.asarray(scan_feature.data, dtype=np.float64).T
+    fc = np.asarray(cad_feature.data, dtype=np.float64).T
+    _, scan_to_cad = cKDTree(fc).query(fs)
+    _, cad_to_scan = cKDTree(fs).query(fc)
+    rows = np.arange(fs.shape[0])
+    mutual = cad_to_scan[scan_to_cad] == rows
+    if mutual.sum() >= 0.1 * fs.shape[0]:
+        rows = rows[mutual]
+    return np.column_stack([rows, scan_to_cad[rows]]).astype(np.int32)
+
+
 def fpfh_ransac_candidates(
     scan_points_mm: npt.ArrayLike,
     cad_points_mm: npt.ArrayLike,
@@ -196,19 +216,20 @@ def fpfh_ransac_candidates(
         return []
     scan_pcd, scan_feature = _fpfh(scan, voxel_mm)
     cad_pcd, cad_feature = _fpfh(cad, voxel_mm)
+    # the feature matches are the same for every run: found once here (what Open3D's
+    # registration_ransac_based_on_feature_matching redoes on each call, ~0.07 s of its ~0.18 s per run)
+    correspondences = o3d.utility.Vector2iVector(_feature_matches(scan_feature, cad_feature))
     reg = o3d.pipelines.registration
     distance = 1.5 * voxel_mm
     out = []
     for _ in range(n_runs):
         o3d.utility.random.seed(int(gen.integers(0, 2**31 - 1)))
-        # Open3D prints "too few correspondences after mutual filter" on stdout; a library must not
-        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-            result = reg.registration_ransac_based_on_feature_matching(
-                scan_pcd, cad_pcd, scan_feature, cad_feature, True, distance,
-                reg.TransformationEstimationPointToPoint(False), 3,
-                [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(distance)],
-                reg.RANSACConvergenceCriteria(max_iterations, 0.999),
-            )
+        result = reg.registration_ransac_based_on_correspondence(
+            scan_pcd, cad_pcd, correspondences, distance,
+            reg.TransformationEstimationPointToPoint(False), 3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(distance)],
+            reg.RANSACConvergenceCriteria(max_iterations, 0.999),
+        )
         if result.fitness <= 0.0:
             continue
         m = np.asarray(result.transformation)
