@@ -105,7 +105,7 @@ def fit_crease(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, w
     margin_px : float
         Profile beyond the search range on either side, for the levels.
     sigma_px : float, optional
-        The blur; by default the trial (0.6-2.2 px) with the smallest median residual.
+        The blur; by default the trial (0.6-2.2 px) with the smallest median residual over ~100 of the points.
 
     Returns
     -------
@@ -121,7 +121,7 @@ def fit_crease(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, w
     x = np.arange(grid[0] - margin_px, grid[-1] + w_max + max(_SHADOWS) + margin_px + 1e-9, _STEP_PX)
     profiles = normal_profiles(linear if linear.ndim == 3 else linear[..., None], pts, nrm, x)
     if sigma_px is None:
-        sample = np.arange(0, len(pts), max(1, len(pts) // 200))
+        sample = np.arange(0, len(pts), max(1, len(pts) // 100))
         costs = [float(np.median(_search(profiles[sample], x, wall[sample], s, grid, reach_px)[1])) for s in _SIGMAS]
         k = int(np.argmin(costs))
         sigma_px = _SIGMAS[k]
