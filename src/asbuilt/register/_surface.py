@@ -239,9 +239,12 @@ class SampledSurface:
         Points on the CAD surface (mm).
     normals : (M, 3) float64
         Their unit outward normals.
+    workers : int
+        Threads of the KD-tree queries (``-1``: all cores; ``1`` when another process may keep a core
+        busy and the queries are small).
     """
 
-    def __init__(self, points_mm: npt.ArrayLike, normals: npt.ArrayLike) -> None:
+    def __init__(self, points_mm: npt.ArrayLike, normals: npt.ArrayLike, *, workers: int = -1) -> None:
         from scipy.spatial import cKDTree
 
         points = np.asarray(points_mm, dtype=np.float64)
@@ -260,6 +263,7 @@ class SampledSurface:
         length = np.linalg.norm(normal, axis=1, keepdims=True)
         self.normals = np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
         self._tree = cKDTree(self.points_c)
+        self._workers = int(workers)
 
     @property
     def origin_mm(self) -> np.ndarray:
@@ -273,7 +277,7 @@ class SampledSurface:
 
     def closest_centered(self, queries_c: np.ndarray, *, exact: bool = True) -> Closest:
         """Nearest sample and its normal for (M, 3) queries relative to ``origin_mm``."""
-        _, index = self._tree.query(queries_c, workers=-1)
+        _, index = self._tree.query(queries_c, workers=self._workers)
         normals = self.normals[index]
         plane = np.einsum("mi,mi->m", normals, queries_c - self.points_c[index])
         return Closest(normals, plane, np.abs(plane))

@@ -11,6 +11,9 @@ Strategy (DESIGN §11: single-hypothesis global registration is the peers' weak 
    on ``SCREEN_POINTS`` of the subsample, then the best ``KEEP_AFTER_SCREEN`` distinct ones on all
    of it: ``PRUNE_ITERATIONS`` iterations, after which the poses that merged into a better one or
    score more than ``PRUNE_MARGIN`` worse than the best are dropped, and the rest to convergence.
+   The screening and the pruning iterations fit to ``SCREEN_CAD_SAMPLES`` CAD samples with their
+   normals (point-to-plane on the nearest sample, a KD-tree query) instead of the triangles: they only
+   rank and cull the hypotheses, and the exact closest-point query costs the most for far-off poses.
 4. Score each refined pose (lower is better)::
 
        score = mean_i min(d_i² / τ², 1)  +  W_COVERAGE · (1 − coverage)
@@ -48,7 +51,7 @@ from asbuilt.frames import Rigid3
 from asbuilt.geometry._arrays import finite_rows
 from asbuilt.geometry.mesh import Mesh
 from asbuilt.geometry.pointcloud import PointCloud
-from asbuilt.register._surface import MeshSurface
+from asbuilt.register._surface import MeshSurface, SampledSurface
 from asbuilt.register.coarse import bbox_centroid_candidates, fpfh_ransac_candidates, principal_axes_candidates
 from asbuilt.register.icp import INLIER_SIGMAS, IcpResult, Kernel, refine_batch
 
@@ -77,6 +80,10 @@ SCREEN_ITERATIONS = 8
 #: of the ``candidate_points``, how many the screening uses (it only ranks the ~30 hypotheses)
 SCREEN_POINTS = 500
 KEEP_AFTER_SCREEN = 8
+#: CAD samples (with their normals) the screening and pruning iterations fit to, point-to-plane on the nearest
+#: sample (4 per automatic voxel, as for the features): they only rank and cull the hypotheses, and a KD-tree
+#: query for a far-off pose costs a fraction of an exact closest-point query on the triangles
+SCREEN_CAD_SAMPLES = 4 * AUTO_VOXELS
 #: iterations of the screened poses on the whole subsample before the hopeless and merged ones are dropped,
 #: and the score gap to the best beyond which a pose is hopeless (scores span 0-1.5; a tie is ~0.01-0.05)
 PRUNE_ITERATIONS = 5
@@ -345,14 +352,16 @@ def align_scan_to_cad(
     screen_sub = sub
     if sub.shape[0] > SCREEN_POINTS:
         screen_sub = sub[gen.choice(sub.shape[0], SCREEN_POINTS, replace=False)]
-    screen = refine_batch(screen_sub, surface, starts, max_iterations=SCREEN_ITERATIONS,
+    screen_surface = SampledSurface(*surface.sample(SCREEN_CAD_SAMPLES, gen), workers=1)
+    screen = refine_batch(screen_sub, screen_surface, starts, max_iterations=SCREEN_ITERATIONS,
                           tolerance_mm=1e-5 * diagonal, kernel=kernel, start_sigma_mm=voxel, exact_distances=False)
     screen_scored = _score(screen, screen_sub, cad_samples, _tau(screen, diagonal), 2.0 * _spacing(screen_sub))
     screen_order = np.argsort(screen_scored.score, kind="stable")
     kept = _distinct(screen, screen_order, sub, voxel)[:KEEP_AFTER_SCREEN]
     # a few iterations for all the screened poses, then only the ones still distinct and in the running
     # go on to convergence (far-off poses cost the most per closest-point query and never win)
-    early = refine_batch(sub, surface, [screen[k].cad_from_scan for k in kept], max_iterations=PRUNE_ITERATIONS,
+    early = refine_batch(sub, screen_surface, [screen[k].cad_from_scan for k in kept],
+                         max_iterations=PRUNE_ITERATIONS,
                          tolerance_mm=1e-5 * diagonal, kernel=kernel,
                          start_sigma_mm=voxel * 0.5**SCREEN_ITERATIONS, exact_distances=False)
     early_score = _score(early, sub, cad_samples, _tau(early, diagonal), cover_mm).score
