@@ -68,3 +68,13 @@ def test_no_point_is_read_off_the_part_with_wobbling_normals(nadir: tuple[float,
     assert off.max() < 2.0
     assert np.median(off) < 0.05
     assert kept.mean() > 0.9
+
+
+def test_a_wrong_thickness_leaves_most_points_unreadable() -> None:
+    """Given 15 times the block's thickness, most of the outline fits neither face (``asbuilt measure`` warns
+    below half); with the right one nearly all of it does."""
+    mapping = _mapping((0.0, 210.0))
+    pts, nrm = _outline_in_view(mapping)
+    image = _photo(mapping)
+    assert outline_to_mm(image, pts, nrm, mapping, THICKNESS)[2].mean() > 0.95
+    assert outline_to_mm(image, pts, nrm, mapping, 15.0 * THICKNESS)[2].mean() < 0.5

@@ -205,7 +205,12 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
                                    smooth_px=max(1.5, work_px))
             if len(o.points_px) < 16:
                 continue
-            mm, _, _ = outline_to_mm(linear, o.points_px, o.normals, ref.mapping, t)
+            mm, _, kept = outline_to_mm(linear, o.points_px, o.normals, ref.mapping, t)
+            if kept.mean() < 0.5:  # most points fit neither the top face nor the foot: a wrong thickness
+                warnings.append(f"only {kept.mean():.0%} of a part's outline fits its top face or its foot seen "
+                                f"with --thickness {t:g} mm: check the thickness")
+            if len(mm) < 16:
+                continue
             hole_mm: list[tuple[np.ndarray, np.ndarray | None]] = [
                 ring_to_mm(hr.points_px, hr.normals, ref.mapping, t) for hr in hs if len(hr.points_px) >= 12]
             objects.append(measure_profile(mm, hole_mm, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
