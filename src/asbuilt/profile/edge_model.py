@@ -42,10 +42,13 @@ _SHADOWS = (0.0, 1.0, 2.0, 3.0, 4.0)  # widths (px) of a shadow band beyond the 
 def _sse(profiles: np.ndarray, u0: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
     """Residual sum of squares (N,) of the best levels, given the blurred steps (cumulative Gaussians)
     at the crease ``u0`` (S,), the foot ``u1`` (N, S) and the shadow's outer edge ``u2`` (N, S)."""
-    b0 = np.broadcast_to(1.0 - u0, u1.shape)
-    basis = np.stack([b0, u0 - u1, u1 - u2, u2], axis=2)  # (N, S, 4): top face, wall, shadow, table
-    gram = basis.transpose(0, 2, 1) @ basis + _RIDGE * u1.shape[1] * np.eye(4)
-    rhs = basis.transpose(0, 2, 1) @ profiles  # (N, 4, C)
+    basis = np.empty((u1.shape[0], 4, u1.shape[1]))  # (N, 4, S): top face, wall, shadow, table; rows contiguous
+    basis[:, 0] = 1.0 - u0
+    np.subtract(u0, u1, out=basis[:, 1])
+    np.subtract(u1, u2, out=basis[:, 2])
+    basis[:, 3] = u2
+    gram = basis @ basis.transpose(0, 2, 1) + _RIDGE * u1.shape[1] * np.eye(4)
+    rhs = basis @ profiles  # (N, 4, C)
     levels = np.linalg.solve(gram, rhs)
     return np.sum(profiles * profiles, axis=(1, 2)) - np.sum(levels * rhs, axis=(1, 2))
 
