@@ -179,6 +179,6 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     to_foot = np.flatnonzero(read_top & foot_ok & ~top_ok)
     mm[to_top] = mapping.to_plane(seen[to_top], thickness_mm)
     mm[to_foot] = mapping.to_plane(outline[to_foot], 0.0)
-    on_top[to_top], on_top[to_foot] = True, False
+    read_top[to_top], read_top[to_foot] = True, False
     kept = top_ok | foot_ok
-    return mm[kept], on_top[kept], kept
+    return mm[kept], read_top[kept], kept
