@@ -58,7 +58,7 @@ def test_cast_shadow_is_not_the_part(shadow_px: float, rng: np.random.Generator)
     (outer, _), = trace_regions(mask)
     gray = linear_gray(image)
     assert linear_channels(image).shape == (h, w, 3)
-    pts, _, ok = refine_outline(linear_channels(image), outer, inside_mask=mask, search_px=8)
+    pts, _, ok, _ = refine_outline(linear_channels(image), outer, inside_mask=mask, search_px=8)
     p = pts[ok]
     right = p[(np.abs(p[:, 0] - x1) < 6) & (p[:, 1] > y0 + 6) & (p[:, 1] < y1 - 6)]
     bottom = p[(np.abs(p[:, 1] - y1) < 6) & (p[:, 0] > x0 + 6) & (p[:, 0] < x1 - 6)]

@@ -9,7 +9,7 @@ import pytest
 from shapely import MultiPoint, Polygon, points
 
 from asbuilt.calibrate.plane import PlaneMapping
-from asbuilt.profile.rectify import outline_to_mm
+from asbuilt.profile.rectify import outline_to_mm, parallax_px
 
 THICKNESS = 10.0
 SQUARE = np.array([[150.0, 150.0], [250.0, 150.0], [250.0, 250.0], [150.0, 250.0]])  # mm on the table
@@ -78,3 +78,28 @@ def test_a_wrong_thickness_leaves_most_points_unreadable() -> None:
     image = _photo(mapping)
     assert outline_to_mm(image, pts, nrm, mapping, THICKNESS)[2].mean() > 0.95
     assert outline_to_mm(image, pts, nrm, mapping, 15.0 * THICKNESS)[2].mean() < 0.5
+
+
+def test_points_placed_by_colour_alone_are_left_out_where_the_wall_is_in_view() -> None:
+    """Every third point placed by the chromaticity alone, 3 px inside the silhouette (as a JPEG's colour ends
+    on a dark wall): where the wall is in view (the silhouette is its foot) those points are left out, where
+    it is hidden (a part as dark as its shadow beyond the top edge) they are kept. Without the flags the
+    points on the walls in view are read 3 px inside."""
+    mapping = _mapping((0.0, 210.0))
+    pts, nrm = _outline_in_view(mapping)
+    image = _photo(mapping)
+    by_colour = np.zeros(len(pts), bool)
+    by_colour[::3] = True
+    moved = pts - 3.0 * by_colour[:, None] * nrm
+    wall = np.sum(parallax_px(pts, mapping, THICKNESS) * nrm, axis=1)
+    in_view = wall > 0.25
+    assert 0.2 < in_view.mean() < 0.8
+    mm, _, kept = outline_to_mm(image, moved, nrm, mapping, THICKNESS, by_colour=by_colour)
+    assert not kept[by_colour & in_view].any()
+    assert kept[by_colour & ~in_view].mean() > 0.8  # a few near the corners fit neither height
+    assert kept[~by_colour].mean() > 0.9
+    off = np.asarray(Polygon(SQUARE).exterior.distance(points(mm)))
+    assert np.median(off[~by_colour[kept]]) < 0.05
+    mm_unflagged, _, kept_unflagged = outline_to_mm(image, moved, nrm, mapping, THICKNESS)
+    off_unflagged = np.asarray(Polygon(SQUARE).exterior.distance(points(mm_unflagged)))
+    assert np.percentile(off_unflagged[(by_colour & in_view)[kept_unflagged]], 50) > 2.0

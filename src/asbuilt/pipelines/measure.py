@@ -205,7 +205,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
                                    smooth_px=max(1.5, work_px))
             if len(o.points_px) < 16:
                 continue
-            mm, _, kept = outline_to_mm(linear, o.points_px, o.normals, ref.mapping, t)
+            mm, _, kept = outline_to_mm(linear, o.points_px, o.normals, ref.mapping, t, by_colour=o.by_colour)
             if kept.mean() < 0.5:  # most points fit neither the top face nor the foot: a wrong thickness
                 warnings.append(f"only {kept.mean():.0%} of a part's outline fits its top face or its foot seen "
                                 f"with --thickness {t:g} mm: check the thickness")

@@ -263,8 +263,9 @@ def _half_level(profile: np.ndarray, rows: np.ndarray, idx: np.ndarray, half: np
 
 def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *,
                 colour_profiles: np.ndarray | None = None, min_share: float = 0.15, reach_px: float = 2.5
-                ) -> np.ndarray:
-    """The part's edge on each luminance profile (N, S), inside -> outside: shift (N,) px, NaN where none.
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The part's edge on each luminance profile (N, S), inside -> outside: ``(shift (N,) px, NaN where none,
+    by_colour (N,) bool)``.
 
     Several sharp steps can lie on one profile: the part's edge, a cast shadow's edge beyond it, the foot
     of a visible wall, a hole's far wall. Each step is located at the half level between the profile
@@ -274,14 +275,17 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
     places is projected on the material -> background axis: the part's edge carries the change (share
     ~1), a shadow's edge keeps the background's chromaticity and a wall's or a texture's the part's
     (share ~0). The step with the largest share, if at least ``min_share``, is the edge; where none is,
-    the edge is where the chromaticity itself passes half-way (a part about as bright as its own
-    shadow). Elsewhere (grey on grey) the edge is the step nearest the window's centre (the mask).
+    shadow); ``by_colour`` flags those rows. That place is only as sharp as the photo's colour: a JPEG
+    stores colour at half resolution in 16 px blocks, and on dark material it can end px away from the
+    luminance edge (see :func:`asbuilt.profile.rectify.outline_to_mm`). Elsewhere (grey on grey) the edge
+    is the step nearest the window's centre (the mask).
     """
     n, s = profile.shape
     step = float(offsets[1] - offsets[0])
     centre = float(np.argmin(np.abs(offsets)))
     rows, idx, _ = _steps(profile, step, min_contrast)
     shift = np.full(n, np.nan)
+    by_colour = np.zeros(n, bool)
     informative = np.zeros(n, bool)
     if colour_profiles is not None:
         chroma, c_in, dc, informative = _material_axis(colour_profiles, max(2, round(1.5 / step)), smooth=8)
@@ -313,7 +317,8 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
             u = np.einsum("nsc,nc->ns", chroma[left] - c_in[left, None, :], dc[left])
             u /= np.maximum(np.sum(dc[left] ** 2, axis=1), 1e-12)[:, None]
             shift[left] = offsets[0] + _nearest_crossing(u, 0.5, np.full(left.size, centre)) * step
-    return shift
+            by_colour[left] = np.isfinite(shift[left])
+    return shift, by_colour
 
 
 def _consistent(shift: np.ndarray, ok: np.ndarray, half: int = 4, tol_px: float = 0.6) -> np.ndarray:
@@ -506,7 +511,7 @@ def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brigh
 
 def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: np.ndarray | None = None,
                    search_px: float = 6.0, min_contrast: float = 0.01, smooth_px: float = 1.5,
-                   spacing_px: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                   spacing_px: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Move a part's (or a hole's) mask boundary onto the part's own edge, past shadows and walls.
 
     Each normal is sampled over ``±search_px`` (the mask's error) on the linear colour channels; the
@@ -535,6 +540,8 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
         Outward unit normals (away from the material).
     ok : (M,) bool
         A part's edge was found inside the window and agrees with its ring neighbours.
+    by_colour : (M,) bool
+        The edge is where the chromaticity passes half-way, no luminance step being the part's.
     """
     pts, nrm = _oriented_ring(contour_px, spacing_px, smooth_px, inside_mask)
     step = 0.25
@@ -542,12 +549,12 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
     if linear.ndim == 3:
         colour = normal_profiles(linear[..., :3], pts, nrm, offsets)
         gray = colour @ np.array([0.0722, 0.7152, 0.2126])
-        shift = _part_edges(gray, offsets, min_contrast, colour_profiles=colour)
+        shift, by_colour = _part_edges(gray, offsets, min_contrast, colour_profiles=colour)
     else:
-        shift = _part_edges(normal_profiles(linear, pts, nrm, offsets), offsets, min_contrast)
+        shift, by_colour = _part_edges(normal_profiles(linear, pts, nrm, offsets), offsets, min_contrast)
     ok = np.isfinite(shift) & (shift > offsets[0] + 1.0) & (shift < offsets[-1] - 1.0)
     ok &= _consistent(shift, ok)
-    return pts + np.where(ok, shift, 0.0)[:, None] * nrm, nrm, ok
+    return pts + np.where(ok, shift, 0.0)[:, None] * nrm, nrm, ok, by_colour & ok
 
 
 def edge_points_along(channel: np.ndarray, points: np.ndarray, normals: np.ndarray, *, search_px: float = 3.0,
@@ -589,11 +596,13 @@ def edge_sigma_px(channel: np.ndarray, points: np.ndarray, normals: np.ndarray) 
 
 @dataclass(frozen=True, slots=True)
 class Ring:
-    """One refined boundary: ``points_px (M, 2)``, outward ``normals (M, 2)``, ``is_hole``."""
+    """One refined boundary: ``points_px (M, 2)``, outward ``normals (M, 2)``, ``is_hole``, and ``by_colour
+    (M,) bool``: the points located by the chromaticity alone (:func:`refine_outline`)."""
 
     points_px: np.ndarray
     normals: np.ndarray
     is_hole: bool
+    by_colour: np.ndarray
 
 
 def trace_regions(mask: np.ndarray, *, min_hole_px: int = 30) -> list[tuple[np.ndarray, list[np.ndarray]]]:
@@ -644,9 +653,9 @@ def subpixel_rings(linear: np.ndarray, region_mask: np.ndarray, outer: np.ndarra
     """
 
     def one(contour: np.ndarray, is_hole: bool) -> tuple[Ring, np.ndarray]:
-        pts, nrm, ok = refine_outline(linear, contour, inside_mask=region_mask, search_px=search_px,
-                                      min_contrast=min_contrast, smooth_px=smooth_px)
-        return Ring(pts[ok], nrm[ok], is_hole), ok
+        pts, nrm, ok, by_colour = refine_outline(linear, contour, inside_mask=region_mask, search_px=search_px,
+                                                 min_contrast=min_contrast, smooth_px=smooth_px)
+        return Ring(pts[ok], nrm[ok], is_hole, by_colour[ok]), ok
 
     rings = [one(h, True) for h in holes]
     kept = [ring for ring, ok in rings if ok.mean() >= min_hole_edge_share and longest_gap(ok) <= max_hole_gap]

@@ -113,7 +113,8 @@ def readings_possible(outline_px: np.ndarray, points_px: np.ndarray, parallax: n
 
 
 def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping,
-                  thickness_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  thickness_mm: float, by_colour: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A part's refined outline (N, 2) px with outward normals -> ``(points (M, 2) mm, on_top (M,) bool,
     kept (N,) bool)``: the points read, each at its face's height, and which of the N they are.
 
@@ -136,6 +137,14 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     So each reading is checked against the outline itself (:func:`readings_possible`): a point whose
     partner at the other height falls outside the outline is read at the other height if that one is
     possible, and left out if neither is.
+
+    ``by_colour`` (N,) flags the points that :func:`~asbuilt.profile.outline.refine_outline` placed where
+    the chromaticity passes half-way, no luminance step being the part's. That is the edge of a part
+    about as dark as its shadow, which lies beyond a hidden wall (a light beside the camera). Where the
+    wall is in view such points are left out: there the silhouette is the wall's foot, and on a dark wall a
+    JPEG's colour (half resolution, 16 px blocks, faint colour rounded to grey) can end 2-4 px before the
+    luminance step that is the foot (measured on a JPEG photo with a 21 px wall: the same scene without
+    JPEG has no such points).
     """
     from asbuilt.profile.edge_model import fit_crease
     from asbuilt.profile.outline import part_colour_ends_inside, step_inside_dark_band
@@ -181,4 +190,6 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     mm[to_foot] = mapping.to_plane(outline[to_foot], 0.0)
     read_top[to_top], read_top[to_foot] = True, False
     kept = top_ok | foot_ok
+    if by_colour is not None:
+        kept &= ~(np.asarray(by_colour, bool) & (wall > 0.25))
     return mm[kept], read_top[kept], kept
