@@ -208,3 +208,22 @@ def test_rectangle_never_reaches_beyond_the_located_edge() -> None:
     r = _min_rect(fitted, edge, band_mm=0.6)
     assert abs(r["height_mm"] - 20.0) <= 0.05 + 1e-9
     assert abs(r["width_mm"] - 40.0) < 1e-6
+
+
+def test_a_short_straight_edge_places_its_side_over_a_few_stray_points(rng: np.random.Generator) -> None:
+    """An L bracket (100 x 60 mm, its arm 22 mm wide) whose arm's end, the only edge on the top side of
+    its rectangle, carries 5 points located 1.3 px out: the side sits on that edge, not on the stray points
+    (at the 40 % of the side the edge had to span before, the height came out 0.13 mm too large)."""
+    from asbuilt.profile.dimensions import _min_rect
+
+    px = 0.1
+    corners = np.array([[0, 0], [100.0, 0], [100.0, 20], [22.0, 20], [22.0, 60], [0, 60.0]])
+    sides = [p + np.linspace(0, 1, max(2, round(np.linalg.norm(q - p) / px)), endpoint=False)[:, None] * (q - p)
+             for p, q in zip(corners, np.roll(corners, -1, axis=0), strict=True)]
+    ring = np.vstack(sides) + rng.normal(0, 0.01, (sum(len(side) for side in sides), 2))
+    top = np.flatnonzero((np.abs(ring[:, 1] - 60.0) < 0.05) & (ring[:, 0] > 8.0) & (ring[:, 0] < 14.0))[:5]
+    ring[top, 1] += 1.3 * px
+    r = _min_rect(ring, ring, band_mm=6 * px)
+    assert abs(r["height_mm"] - 60.0) < 0.02
+    assert abs(r["width_mm"] - 100.0) < 0.02
+    assert _min_rect(ring, ring, band_mm=6 * px, min_support=0.4)["height_mm"] - 60.0 > 0.1

@@ -95,7 +95,7 @@ def _ccw(ring: np.ndarray, ccw: bool) -> np.ndarray:
 
 
 def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm: float = 0.0,
-              min_support: float = 0.4, edges: list[tuple[np.ndarray, float]] | None = None) -> dict[str, Any]:
+              min_support: float = 0.2, edges: list[tuple[np.ndarray, float]] | None = None) -> dict[str, Any]:
     """The minimum-area rectangle of ``points`` (N, 2) mm, each side moved onto the straight edge along it.
 
     The rectangle of the fitted profile is set by its outermost points, and a run of stray edge points
@@ -105,7 +105,9 @@ def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm
     their median distance (taken again over the points within a third of the band of it); elsewhere (an
     arc's apex, a corner, a feature standing out by more than the band) the outermost point sets it. No
     side lies more than ``band_mm / 12`` (half a pixel at the band of 6 px that is used) beyond the
-    outermost edge point.
+    outermost edge point. A fifth of the side is enough: the end of an L bracket's arm spans a fifth
+    to a third of the rectangle's side, and left to its outermost point it was set by one located a
+    pixel out (+0.38 % on a benchmark photo).
 
     ``edges`` are the straight edges' own directions and lengths (:func:`_edge_directions`): the
     rectangle turns onto the longest of them within ``SNAP_DEG`` of one of its sides and at least
