@@ -103,3 +103,25 @@ def test_points_placed_by_colour_alone_are_left_out_where_the_wall_is_in_view() 
     mm_unflagged, _, kept_unflagged = outline_to_mm(image, moved, nrm, mapping, THICKNESS)
     off_unflagged = np.asarray(Polygon(SQUARE).exterior.distance(points(mm_unflagged)))
     assert np.percentile(off_unflagged[(by_colour & in_view)[kept_unflagged]], 50) > 2.0
+
+
+def test_a_holes_points_placed_by_colour_are_left_out_on_its_near_side_only() -> None:
+    """A 40 mm hole seen from a camera off to its side: of every other point flagged as placed by the
+    chromaticity alone, those on the near side (top edge read) are left out and those on the far side (foot
+    read) kept; when dropping them would leave under half of the ring or under 12 points, every point is
+    kept."""
+    from asbuilt.profile.rectify import hole_to_mm, ring_to_mm
+
+    mapping = _mapping((0.0, 210.0))
+    angle = np.linspace(0.0, 2.0 * np.pi, 400, endpoint=False)
+    pts = np.column_stack([200.0 + 20.0 * np.cos(angle), 200.0 + 20.0 * np.sin(angle)])
+    into_hole = -np.column_stack([np.cos(angle), np.sin(angle)])
+    _, on_top = ring_to_mm(pts, into_hole, mapping, THICKNESS)
+    assert 0.3 < on_top.mean() < 0.7
+    flagged = np.zeros(len(pts), bool)
+    flagged[::2] = True
+    mm, top = hole_to_mm(pts, into_hole, mapping, THICKNESS, flagged)
+    assert len(mm) == len(pts) - np.sum(flagged & on_top) and len(top) == len(mm)
+    assert top.sum() == np.sum(~flagged & on_top)
+    few = slice(None, None, 20)  # 20 points, 9 of them read at the top: 11 would remain
+    assert len(hole_to_mm(pts[few], into_hole[few], mapping, THICKNESS, np.ones(20, bool))[0]) == 20

@@ -166,7 +166,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
     """Measure every part in one photo (see the module notes). ``image`` skips reading ``path``."""
     from asbuilt.profile.dimensions import measure_profile
     from asbuilt.profile.outline import linear_channels, subpixel_rings, trace_regions
-    from asbuilt.profile.rectify import outline_to_mm, ring_to_mm
+    from asbuilt.profile.rectify import hole_to_mm, outline_to_mm
     from asbuilt.segment.image import check_image_quality, segment_parts
 
     p = Path(path)
@@ -212,7 +212,8 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
             if len(mm) < 16:
                 continue
             hole_mm: list[tuple[np.ndarray, np.ndarray | None]] = [
-                ring_to_mm(hr.points_px, hr.normals, ref.mapping, t) for hr in hs if len(hr.points_px) >= 12]
+                hole_to_mm(hr.points_px, hr.normals, ref.mapping, t, hr.by_colour) for hr in hs
+                if len(hr.points_px) >= 12]
             objects.append(measure_profile(mm, hole_mm, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
                                            pixel_mm=ref.mapping.mm_per_px))
             rings_px.append((o.points_px, [hr.points_px for hr in hs if len(hr.points_px) >= 12]))

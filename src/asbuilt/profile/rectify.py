@@ -20,7 +20,7 @@ import numpy as np
 
 from asbuilt.calibrate.plane import PlaneMapping
 
-__all__ = ["outline_to_mm", "parallax_px", "readings_possible", "ring_to_mm"]
+__all__ = ["hole_to_mm", "outline_to_mm", "parallax_px", "readings_possible", "ring_to_mm"]
 
 MAX_MERGED_WALL_PX = 4.0  # walls up to this wide merge with the blur into one step: their crease is fitted
 MAX_SLIDE_PX = 6.0  # parallax along the edge (px) up to which a merged wall's crease is read on the top face
@@ -44,6 +44,25 @@ def ring_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping
     on_top = np.sum(n_mm * radial, axis=1) >= 0.0
     bottom = mapping.to_plane(pts, 0.0)
     return np.where(on_top[:, None], top, bottom), on_top
+
+
+def hole_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping, thickness_mm: float,
+               by_colour: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A hole's refined ring (N, 2) px with normals into the hole -> ``(points (M, 2) mm, on_top (M,) bool)``,
+    each read at its face's height (:func:`ring_to_mm`).
+
+    On the near side of a hole (as seen from the camera; its wall hidden, the top edge bounds the opening)
+    the points that :func:`~asbuilt.profile.outline.refine_outline` placed by the chromaticity alone
+    (``by_colour (N,) bool``) lay 1-9 px inside the opening on the benchmark's photos (median +1-5 px per
+    hole, the other points within 0.1 px), and gave hole diameters up to 1.1 mm off. They are left out
+    there while at least half of the ring, and 12 points, remain; on the far side (the wall in view, its
+    foot bounds the opening) they lay within 0.2-0.7 px and are kept.
+    """
+    mm, on_top = ring_to_mm(points_px, normals, mapping, thickness_mm)
+    drop = np.asarray(by_colour, bool) & on_top
+    if (~drop).sum() >= max(12, 0.5 * len(drop)):
+        return mm[~drop], on_top[~drop]
+    return mm, on_top
 
 
 def parallax_px(points_px: np.ndarray, mapping: PlaneMapping, thickness_mm: float) -> np.ndarray:
