@@ -275,9 +275,10 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
     places is projected on the material -> background axis: the part's edge carries the change (share
     ~1), a shadow's edge keeps the background's chromaticity and a wall's or a texture's the part's
     (share ~0). The step with the largest share, if at least ``min_share``, is the edge; where none is,
+    the edge is where the chromaticity itself passes half-way (a part about as bright as its own
     shadow); ``by_colour`` flags those rows. That place is only as sharp as the photo's colour: a JPEG
-    stores colour at half resolution in 16 px blocks, and on dark material it can end px away from the
-    luminance edge (see :func:`asbuilt.profile.rectify.outline_to_mm`). Elsewhere (grey on grey) the edge
+    stores colour at half resolution in 16 px blocks, and on dark material the colour can end pixels
+    away from the luminance edge (see :func:`asbuilt.profile.rectify.outline_to_mm`). Elsewhere (grey on grey) the edge
     is the step nearest the window's centre (the mask).
     """
     n, s = profile.shape
