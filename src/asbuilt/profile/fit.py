@@ -320,8 +320,10 @@ def _best_chain(closed: np.ndarray, verts: list[int], tol: float) -> list[tuple[
                 continue
             fit = _fit_span(closed[verts[i]:verts[j] + 1], tol)
             if fit is None:
+                # a span four times the last segment (and three vertices back) that fits nothing: the longer
+                # spans further back hold it and fit no better (the search was quadratic in the vertices)
                 if verts[j] - verts[i] > 4 * max(8, verts[j] - verts[j - 1]) and i < j - 3:
-                    continue
+                    break
                 continue
             kind, sse, _ = fit
             cand = (best[i][0] + 1.0, best[i][1] + sse)
