@@ -227,3 +227,13 @@ def test_a_short_straight_edge_places_its_side_over_a_few_stray_points(rng: np.r
     assert abs(r["height_mm"] - 60.0) < 0.02
     assert abs(r["width_mm"] - 100.0) < 0.02
     assert _min_rect(ring, ring, band_mm=6 * px, min_support=0.4)["height_mm"] - 60.0 > 0.1
+
+
+def test_a_sliver_that_encloses_nothing_is_refused() -> None:
+    """A 0.4 x 9 mm sliver of edge points at a chord tolerance of 1 mm fits two lines back and forth, which
+    enclose nothing: a clear error instead of shapely's about too few coordinates (``asbuilt measure``
+    skips such a region with a warning)."""
+    y = np.linspace(0.0, 9.0, 24)
+    sliver = np.vstack([np.column_stack([np.zeros(24), y]), np.column_stack([np.full(24, 0.4), y[::-1]])])
+    with pytest.raises(InvalidValueError, match="enclose nothing"):
+        measure_profile(sliver, [], tolerance_mm=1.0)

@@ -18,7 +18,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from asbuilt.errors import CalibrationError, InputError
+from asbuilt.errors import CalibrationError, InputError, InvalidValueError
 
 __all__ = ["MeasurementModel", "PhotoMeasurement", "ReferenceSpec", "measure_photos", "parse_reference",
            "read_calibration", "write_measurement"]
@@ -97,7 +97,6 @@ def read_calibration(path: str | Path | None) -> Any:
     """A :class:`CameraIntrinsics` from ``asbuilt calibrate camera`` output (or ``{"K", "dist", "size"}``)."""
     if path is None:
         return None
-    from asbuilt.errors import InvalidValueError
     from asbuilt.geometry.camera import CameraIntrinsics
 
     p = Path(path)
@@ -214,8 +213,13 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
             hole_mm: list[tuple[np.ndarray, np.ndarray | None]] = [
                 hole_to_mm(hr.points_px, hr.normals, ref.mapping, t, hr.by_colour) for hr in hs
                 if len(hr.points_px) >= 12]
-            objects.append(measure_profile(mm, hole_mm, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
-                                           pixel_mm=ref.mapping.mm_per_px))
+            try:
+                measured = measure_profile(mm, hole_mm, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
+                                           pixel_mm=ref.mapping.mm_per_px)
+            except InvalidValueError as exc:
+                warnings.append(f"a region was skipped: {exc} (a speck or a shadow's strip, not a part)")
+                continue
+            objects.append(measured)
             rings_px.append((o.points_px, [hr.points_px for hr in hs if len(hr.points_px) >= 12]))
     if not objects:
         from asbuilt.errors import SegmentationError

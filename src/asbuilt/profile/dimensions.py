@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from asbuilt.errors import InvalidValueError
 from asbuilt.geometry.profile import Arc2D, Circle2D, Line2D
 from asbuilt.profile.fit import (
     CircleFit,
@@ -227,6 +228,11 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
         points, but the located edge also wanders slowly, by up to ~0.3 px over tens of pixels (the part's
         texture, a shadow narrower than the blur beside the edge); a chord tolerance under half a pixel
         would read that wander as shape and split a straight edge into short lines and shallow arcs.
+
+    Raises
+    ------
+    InvalidValueError
+        The primitives fitted enclose nothing (two lines along a sliver a few tolerances wide).
     """
     outline = _ccw(np.asarray(outline_mm, dtype=np.float64), True)
     sigma = noise_mm(outline)
@@ -234,6 +240,10 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
     tol = float(tolerance_mm) if tolerance_mm is not None else max(floor, 6.0 * sigma)
     prims = fit_primitives(outline, tolerance_mm=tol)
     fitted_ring = sample_primitives(prims)
+    if len(fitted_ring) < 3:  # two lines back and forth: a sliver (a speck, a shadow's strip), not a part
+        raise InvalidValueError(
+            f"the outline ({len(outline)} points, {np.ptp(outline[:, 0]):.3g} x {np.ptp(outline[:, 1]):.3g} mm) "
+            f"fits {len(prims)} primitives that enclose nothing")
     rel = float(scale_rel_uncertainty)
     measured_holes: list[MeasuredHole] = []
     hole_rings = []
