@@ -4,6 +4,7 @@
     python -m benchmarks.measure_bench --quick    # 4 small photos, no speed curve (development)
     python -m benchmarks.measure_bench --held-out # the 44 photos drawn with other seeds, accuracy only
     python -m benchmarks.measure_bench --summary-only   # the tables again from results/measure.json
+    python -m benchmarks.measure_bench --renders DIR    # keep the rendered photos in DIR and reuse them
     python -m benchmarks.measure_bench job PHOTO.npz REPEATS   # one speed job in this process (used by the table)
 
 **Photos.** 44 renders from :mod:`asbuilt.synth` (seeded, :func:`_case`): plates with holes, flat L
@@ -516,14 +517,25 @@ def _summary(rows: list[dict[str, Any]], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _accuracy(quick: bool, seed: int = SEED) -> list[dict[str, Any]]:
+def _accuracy(quick: bool, seed: int = SEED, renders: Path | None = None) -> list[dict[str, Any]]:
+    """Every photo measured, in turn. With ``renders`` (a folder) each rendered photo is kept there as
+    ``{seed}_{index}[_quick].npy`` and read back on the next run (rendering is most of a run's time; the
+    renderer is deterministic, so a kept photo is the one it would draw)."""
     indices = [0, 7, 10, N_ARUCO + 2] if quick else list(range(N_ARUCO + N_CIRCLE))
     rows = []
     for i in indices:
         case = _case(i, quick=quick, seed=seed)
-        start = time.perf_counter()
-        image = _render(case)
-        render_s = time.perf_counter() - start
+        kept = None if renders is None else renders / f"{seed}_{i}{'_quick' if quick else ''}.npy"
+        render_s = None  # read back: not rendered in this run
+        if kept is not None and kept.exists():
+            image = np.load(kept)
+        else:
+            start = time.perf_counter()
+            image = _render(case)
+            render_s = time.perf_counter() - start
+            if kept is not None:
+                kept.parent.mkdir(parents=True, exist_ok=True)
+                np.save(kept, image)
         row = _evaluate_case(case, image)
         row["render_s"] = render_s
         rows.append(row)
@@ -794,11 +806,11 @@ def _report(rows: list[dict[str, Any]], speed: list[dict[str, Any]], real: list[
     print(f"\nwrote {path}")
 
 
-def main(quick: bool = False, held_out: bool = False) -> None:
+def main(quick: bool = False, held_out: bool = False, renders: Path | None = None) -> None:
     if held_out:  # the same kinds of photos, seeded apart from the ones the methods were developed on
-        _report(_accuracy(False, HELD_OUT_SEED), [], [], "measure_held_out")
+        _report(_accuracy(False, HELD_OUT_SEED, renders), [], [], "measure_held_out")
         return
-    rows = _accuracy(quick)
+    rows = _accuracy(quick, renders=renders)
     speed = [] if quick else _speed()
     real = _real()
     _report(rows, speed, real, "measure_quick" if quick else "measure")
@@ -818,4 +830,5 @@ if __name__ == "__main__":
     elif "--summary-only" in sys.argv:
         resummarize("measure_quick" if "--quick" in sys.argv else "measure")
     else:
-        main(quick="--quick" in sys.argv, held_out="--held-out" in sys.argv)
+        folder = Path(sys.argv[sys.argv.index("--renders") + 1]) if "--renders" in sys.argv[:-1] else None
+        main(quick="--quick" in sys.argv, held_out="--held-out" in sys.argv, renders=folder)
