@@ -205,8 +205,11 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
             if len(o.points_px) < 16:
                 continue
             mm, _, kept = outline_to_mm(linear, o.points_px, o.normals, ref.mapping, t, by_colour=o.by_colour)
-            if kept.mean() < 0.5:  # most points fit neither the top face nor the foot: a wrong thickness
-                warnings.append(f"only {kept.mean():.0%} of a part's outline fits its top face or its foot seen "
+            # most points fit neither the top face nor the foot: a wrong thickness (the points left out for
+            # being placed by colour alone are not a sign of it)
+            fits = (kept | o.by_colour).mean()
+            if fits < 0.5:
+                warnings.append(f"only {fits:.0%} of a part's outline fits its top face or its foot seen "
                                 f"with --thickness {t:g} mm: check the thickness")
             if len(mm) < 16:
                 continue

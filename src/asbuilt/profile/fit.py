@@ -321,7 +321,9 @@ def _best_chain(closed: np.ndarray, verts: list[int], tol: float) -> list[tuple[
             fit = _fit_span(closed[verts[i]:verts[j] + 1], tol)
             if fit is None:
                 # a span four times the last segment (and three vertices back) that fits nothing: the longer
-                # spans further back hold it and fit no better (the search was quadratic in the vertices)
+                # spans further back hold it, and their 99th-percentile residual is rarely lower, so the
+                # search stops (it was quadratic in the vertices; on both benchmark sets one photo changed,
+                # by 0.008 %)
                 if verts[j] - verts[i] > 4 * max(8, verts[j] - verts[j - 1]) and i < j - 3:
                     break
                 continue
