@@ -145,7 +145,7 @@ def detect_board(image: np.ndarray, spec: BoardSpec) -> tuple[np.ndarray, np.nda
     if ch_ids is None or len(ch_ids) < 6:
         raise DetectionError(f"no ChArUco board ({spec.to_str()}) was found in the photo (need >= 6 corners)",
                              hint="check --board (squares, sizes, dictionary) and that the board is in view")
-    obj = np.asarray(board.getChessboardCorners(), dtype=np.float64)[np.asarray(ch_ids).ravel()]
+    obj = np.asarray(board.getChessboardCorners(), dtype=np.float64)[np.asarray(ch_ids, dtype=np.int64).ravel()]
     return np.asarray(ch_corners, dtype=np.float64).reshape(-1, 2), obj
 
 

@@ -434,7 +434,10 @@ def _build_solid(views: Mapping[str, ViewResult], mode: str, thickness: float,
         outline, holes = views["top"].measured.loops()
         return extrude_loops(outline, holes, thickness_mm=thickness)
     size = max(hi - lo for e in extents.values() for lo, hi in e.values())
-    items = [(*views[n].measured.loops(), n) for n in views]
+    items = []
+    for name, view in views.items():
+        outline, holes = view.measured.loops()
+        items.append((outline, holes, name))
     try:
         solid = intersect_silhouettes(items, depth_mm=4.0 * size + 10.0)
     except ReconstructionError:

@@ -80,7 +80,7 @@ def detect_board(image: np.ndarray, board: BoardSpec) -> tuple[np.ndarray, np.nd
     corners, ids, _, _ = detector.detectBoard(gray)
     if ids is None or len(ids) < 6:
         return None
-    obj = board.object_points()[np.asarray(ids).ravel()]
+    obj = board.object_points()[np.asarray(ids, dtype=np.int64).ravel()]
     return np.asarray(corners, dtype=np.float64).reshape(-1, 2), obj
 
 
