@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
@@ -160,6 +161,27 @@ def test_every_surface_kind_matches_occt(name: str, make_cad, occt_sdf, rng: np.
     kinds = set(NominalSurface(cad).face_kinds)
     expected = {"bracket": {"plane", "cylinder", "cone", "sphere"}, "torus": {"torus"}, "loft": {"bspline"}}[name]
     assert expected <= kinds
+
+
+@pytest.mark.parametrize("name", ["bracket", "loft"])
+def test_threads_give_the_values_of_one_thread(name: str, make_cad, rng: np.random.Generator) -> None:
+    # blocks of 50 points measured by 4 threads at once share the OCCT projectors and classifiers of
+    # the B-spline and trimmed faces (points off the edges take that path): same values as one thread
+    shape = {"bracket": _bracket, "loft": _loft}[name]()
+    nominal = NominalSurface(make_cad(shape, chordal_tolerance_mm=0.05, angular_tolerance_deg=20.0))
+    low, high = nominal.mesh.bounds_mm()
+    points = rng.uniform(low - 3.0, high + 3.0, (1500, 3))
+    one = signed_distances(points, nominal, chunk=50, workers=1)
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # threads swap every few bytecodes, inside a projection's sequence of calls
+    try:
+        four = signed_distances(points, nominal, chunk=50, workers=4)
+    finally:
+        sys.setswitchinterval(interval)
+    assert np.array_equal(one.distance_mm, four.distance_mm)
+    assert np.array_equal(one.closest_mm, four.closest_mm)
+    assert np.array_equal(one.refined, four.refined)
+    assert (~one.refined).sum() < one.refined.sum()  # the exact faces gave most values
 
 
 def test_face_statistics_use_exact_areas(make_cad, rng: np.random.Generator) -> None:

@@ -167,6 +167,8 @@ def test_bad_inputs_raise_clear_errors(box_mesh) -> None:
         signed_distances(np.zeros((4, 2)), mesh)
     with pytest.raises(InvalidValueError, match="chunk"):
         signed_distances(np.zeros((4, 3)), mesh, chunk=0)
+    with pytest.raises(InvalidValueError, match="workers"):
+        signed_distances(np.zeros((4, 3)), mesh, workers=0)
     with pytest.raises(InvalidValueError, match="Mesh or a CadPart"):
         signed_distances(np.zeros((4, 3)), "box.stl")  # type: ignore[arg-type]
     with pytest.raises(InputError, match="no triangles"):

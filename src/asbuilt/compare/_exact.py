@@ -37,6 +37,7 @@ the mesh's pseudo-normal sign.
 from __future__ import annotations
 
 import logging
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -223,6 +224,9 @@ class ExactFaces:
         self._uv_bounds: list[tuple[float, float, float, float]] = []
         self._analysis: dict[int, Any] = {}
         self._projectors: dict[int, Any] = {}
+        # the projectors and surface analyses keep state between calls (a projection is several calls):
+        # threads measuring blocks side by side (signed_distances) take turns at them
+        self._occt_lock = threading.Lock()
         tri_area = query.area_mm2
         self.kinds, self.area_mm2 = describe_faces(self.topods)
         for index, face in enumerate(self.topods):
@@ -358,17 +362,18 @@ class ExactFaces:
         from OCP.GeomAPI import GeomAPI_ProjectPointOnSurf
         from OCP.gp import gp_Pnt
 
-        proj = self._projectors.get(index)
-        if proj is None:
-            from OCP.Extrema import Extrema_ExtAlgo
+        with self._occt_lock:
+            proj = self._projectors.get(index)
+            if proj is None:
+                from OCP.Extrema import Extrema_ExtAlgo
 
-            # built once per face (its search structure is what costs); ~45 µs per point afterwards
-            proj = self._projectors[index] = GeomAPI_ProjectPointOnSurf()
-            proj.Init(self._surfaces[index], *self._uv_bounds[index], Extrema_ExtAlgo.Extrema_ExtAlgo_Tree)
-        proj.Perform(gp_Pnt(*p))
-        if not proj.IsDone() or proj.NbPoints() == 0:
-            return None
-        u, v = proj.LowerDistanceParameters()
+                # built once per face (its search structure is what costs); ~45 µs per point afterwards
+                proj = self._projectors[index] = GeomAPI_ProjectPointOnSurf()
+                proj.Init(self._surfaces[index], *self._uv_bounds[index], Extrema_ExtAlgo.Extrema_ExtAlgo_Tree)
+            proj.Perform(gp_Pnt(*p))
+            if not proj.IsDone() or proj.NbPoints() == 0:
+                return None
+            u, v = proj.LowerDistanceParameters()
         foot, du, dv = self._d1(index, u, v)
         normal = np.cross(du, dv)
         length = float(np.linalg.norm(normal))
@@ -390,11 +395,12 @@ class ExactFaces:
         from OCP.ShapeAnalysis import ShapeAnalysis_Surface
         from OCP.TopAbs import TopAbs_State
 
-        analysis = self._analysis.get(index)
-        if analysis is None:
-            analysis = self._analysis[index] = ShapeAnalysis_Surface(self._surfaces[index])
         tol = 1e-7 * max(self.query.size_mm, 1.0)
-        u, v = analysis.ValueOfUV(gp_Pnt(*foot), tol).Coord()
+        with self._occt_lock:
+            analysis = self._analysis.get(index)
+            if analysis is None:
+                analysis = self._analysis[index] = ShapeAnalysis_Surface(self._surfaces[index])
+            u, v = analysis.ValueOfUV(gp_Pnt(*foot), tol).Coord()
         adaptor = self._adaptors[index]
         u0, _, v0, _ = self._uv_bounds[index]
         if adaptor.IsUPeriodic():
