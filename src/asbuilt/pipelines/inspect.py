@@ -349,14 +349,16 @@ def write_inspection(outdir: Path, inspection: Inspection) -> list[str]:
         inspection.deviation_mm, lower_tol_mm=None if tol is None else tol.lower_mm,
         upper_tol_mm=None if tol is None else tol.upper_mm,
     )
-    colors = colors_for(inspection.deviation_mm, scale)
-    cloud = PointCloud(inspection.points_cad_mm, colors=colors, fields={"deviation": inspection.deviation_mm})
-    atomic_write_text(outdir / "inspection.json", report.to_json())
-    write_point_cloud(outdir / "deviations.ply", cloud)
-    write_point_cloud(outdir / "colormap.glb", cloud)  # the GLB writer leaves the NaN rows out itself
-    atomic_write_bytes(outdir / "histogram.png", histogram_png(inspection.deviation_mm, scale))
-    snapshots = snapshots_png(inspection.points_cad_mm, inspection.deviation_mm, scale)
-    atomic_write_bytes(outdir / "snapshots.png", snapshots)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        # the snapshots (0.4 s at 1M points, mostly NumPy) are drawn in a second thread beside the rest
+        snapshots = pool.submit(snapshots_png, inspection.points_cad_mm, inspection.deviation_mm, scale)
+        colors = colors_for(inspection.deviation_mm, scale)
+        cloud = PointCloud(inspection.points_cad_mm, colors=colors, fields={"deviation": inspection.deviation_mm})
+        atomic_write_text(outdir / "inspection.json", report.to_json())
+        write_point_cloud(outdir / "deviations.ply", cloud)
+        write_point_cloud(outdir / "colormap.glb", cloud)  # the GLB writer leaves the NaN rows out itself
+        atomic_write_bytes(outdir / "histogram.png", histogram_png(inspection.deviation_mm, scale))
+        atomic_write_bytes(outdir / "snapshots.png", snapshots.result())
     files = ["inspection.json", "deviations.ply", "colormap.glb", "histogram.png", "snapshots.png"]
     if report.faces:
         buffer = _io.StringIO()
