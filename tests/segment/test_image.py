@@ -98,3 +98,32 @@ def test_cast_shadow_stays_background() -> None:
     mask = parts[0].mask
     assert (mask & shadow).sum() < 0.01 * shadow.sum()
     assert (mask & truth).sum() / (mask | truth).sum() > 0.97
+
+
+@pytest.mark.parametrize("kind", ["uniform", "ties", "exponential"])
+def test_upper_quantile_is_numpys_quantile(kind: str, rng: np.random.Generator) -> None:
+    from asbuilt.segment.image import _upper_quantile
+
+    for n in (1, 2, 7, 1000, 150_001):
+        values = {"uniform": rng.random(n), "ties": rng.integers(0, 4, n),
+                  "exponential": rng.exponential(size=n)}[kind].astype(np.float32)
+        for q in (0.5, 0.99, 0.997, 0.99999):
+            assert _upper_quantile(values, q) == pytest.approx(float(np.quantile(values, q)), rel=1e-7, abs=0)
+
+
+def test_small_holes_are_filled_in_the_parts_box_as_in_the_whole_photo() -> None:
+    import cv2
+
+    from asbuilt.segment.image import _fill_small_holes
+
+    mask = np.zeros((60, 80), bool)
+    mask[0:40, 0:50] = True  # a part against the photo's corner
+    mask[10:13, 10:13] = False  # a 9 px hole: filled
+    mask[20:30, 20:30] = False  # a 100 px hole: kept
+    mask[0:5, 40:45] = False  # a notch open to the photo's edge: kept
+    count, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8))
+    assert count == 2
+    filled = _fill_small_holes(mask, 50, tuple(int(v) for v in stats[1, :4]))
+    expected = mask.copy()
+    expected[10:13, 10:13] = True
+    assert np.array_equal(filled, expected)
