@@ -237,3 +237,18 @@ def test_a_sliver_that_encloses_nothing_is_refused() -> None:
     sliver = np.vstack([np.column_stack([np.zeros(24), y]), np.column_stack([np.full(24, 0.4), y[::-1]])])
     with pytest.raises(InvalidValueError, match="enclose nothing"):
         measure_profile(sliver, [], tolerance_mm=1.0)
+
+
+def test_a_hole_that_is_a_sliver_is_left_out() -> None:
+    """A hole whose points fit two lines back and forth (a slit of table 0.4 mm wide seen through the part)
+    describes no area: the part is measured without it instead of failing in shapely."""
+    square = np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 30.0], [0.0, 30.0]])
+    outline = np.vstack([np.linspace(square[k], square[(k + 1) % 4], 60, endpoint=False) for k in range(4)])
+    y = np.linspace(10.0, 19.0, 24)
+    slit = np.vstack([np.column_stack([np.full(24, 20.0), y]), np.column_stack([np.full(24, 20.4), y[::-1]])])
+    angle = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    hole = np.column_stack([12.0 + 3.0 * np.cos(angle), 15.0 + 3.0 * np.sin(angle)])
+    measured = measure_profile(outline, [(slit, None), (hole, None)], tolerance_mm=1.0)
+    assert len(measured.holes) == 1 and measured.holes[0].circle is not None
+    assert measured.holes[0].circle.radius_mm == pytest.approx(3.0, abs=1e-3)
+    assert measured.area_mm2 == pytest.approx(1200.0 - np.pi * 9.0, rel=1e-3)

@@ -283,8 +283,11 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
                     math.hypot(2.0 * circle.rms_mm * math.sqrt(2.0 / n), d * rel))
             hprims = [FittedPrimitive(Circle2D(circle.center_mm, circle.radius_mm), hprims[0].rms_mm,
                                       hprims[0].max_mm, hprims[0].points, hprims[0].first, hprims[0].last)]
+        hole_ring = sample_primitives(hprims)
+        if len(hole_ring) < 3:  # two lines back and forth along a sliver of table seen through: no hole to describe
+            continue
         measured_holes.append(MeasuredHole(ring, circle, csig, hprims))
-        hole_rings.append(sample_primitives(hprims))
+        hole_rings.append(hole_ring)
     from shapely import Polygon
 
     poly = Polygon(fitted_ring, hole_rings)
