@@ -127,3 +127,18 @@ def test_small_holes_are_filled_in_the_parts_box_as_in_the_whole_photo() -> None
     expected = mask.copy()
     expected[10:13, 10:13] = True
     assert np.array_equal(filled, expected)
+
+
+def test_grabcut_box_leaves_out_thin_rims_far_from_the_part() -> None:
+    """Rims 1-2 px wide of "probably part" (the printed border beside a marker's polygon) do not spread
+    the box GrabCut works in; where there is nothing else, they make the box."""
+    from asbuilt.segment.image import _grabcut_box
+
+    probable = np.zeros((300, 400), bool)
+    probable[120:160, 150:230] = True  # the part
+    probable[10:90, 20] = True  # a rim 1 px wide
+    probable[280:282, 300:390] = True  # and one 2 px wide
+    assert _grabcut_box(probable, 10) == (110, 170, 140, 240)
+    rims_only = probable.copy()
+    rims_only[120:160, 150:230] = False
+    assert _grabcut_box(rims_only, 10) == (0, 292, 10, 400)

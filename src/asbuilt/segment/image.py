@@ -280,10 +280,7 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     gc[core] = cv2.GC_FGD
     gc[sure_bg] = cv2.GC_BGD
     # GrabCut only around the probable part: beyond the margin it could only label specks, which are dropped
-    ys, xs = np.nonzero(probable_fg)
-    margin = max(band + 2, round(crop_margin * max(sh, sw)))
-    y0, y1 = max(0, int(ys.min()) - margin), min(sh, int(ys.max()) + margin + 1)
-    x0, x1 = max(0, int(xs.min()) - margin), min(sw, int(xs.max()) + margin + 1)
+    y0, y1, x0, x1 = _grabcut_box(probable_fg, max(band + 2, round(crop_margin * max(sh, sw))))
     gc_image = _grabcut_image(chroma, excluded, ring) if by_colour else small
     gc_crop = np.ascontiguousarray(gc[y0:y1, x0:x1])
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
@@ -327,6 +324,23 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
                                 hint="use a background that contrasts with the part, or give --roi x,y,w,h")
     parts.sort(key=lambda p: -p.area_px)
     return parts
+
+
+def _grabcut_box(probable_fg: np.ndarray, margin: int) -> tuple[int, int, int, int]:
+    """``(y0, y1, x0, x1)``: the box around the probable part's pixels, grown by ``margin`` px.
+
+    What is under 3 px thick is left out of the box (unless nothing else is there): rims 1-2 px wide
+    along the markers' polygons (the printed border beyond the rounded polygon) are "probably part" too
+    and would spread the box over the whole mat; GrabCut's time grows with the box (1.04 -> 0.38 s on a
+    2 MP benchmark photo with eight markers).
+    """
+    import cv2
+
+    body = cv2.morphologyEx(probable_fg.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
+    ys, xs = np.nonzero(body if body.any() else probable_fg)
+    h, w = probable_fg.shape
+    return (max(0, int(ys.min()) - margin), min(h, int(ys.max()) + margin + 1),
+            max(0, int(xs.min()) - margin), min(w, int(xs.max()) + margin + 1))
 
 
 def _nearest(image: np.ndarray, centres: np.ndarray, spread: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
