@@ -224,8 +224,9 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     iterations : int
         GrabCut iterations.
     crop_margin : float
-        GrabCut works on the bounding box of the probably-part pixels grown by this share of the reduced
-        image's longer side (its background colour model is then the part's surroundings).
+        GrabCut works on the bounding box of the probably-part pixels (those in areas at least 3 px thick,
+        see :func:`_grabcut_box`) grown by this share of the reduced image's longer side (its background
+        colour model is then the part's surroundings).
     rng : int
         Seed of OpenCV's k-means and GrabCut initialisation (deterministic results).
 
