@@ -42,6 +42,28 @@ def test_crease_is_found_from_either_step(wall_px: float, start: str, rng: np.ra
     assert 0.75 <= sigma <= 1.25
 
 
+@pytest.mark.parametrize("shadow_px", [6.0, 7.0])
+@pytest.mark.parametrize("start", ["crease", "foot"])
+def test_crease_is_found_beside_a_wide_shadow(shadow_px: float, start: str, rng: np.random.Generator) -> None:
+    """A bright top face, a 2.5 px dark wall, the part's shadow on the table 6-7 px wide, then the lit table
+    (a light low beside the part, as on held-out benchmark photo 18, whose side came out 3 px off at both
+    steps while shadows were tried only up to 4 px wide): the fit returns the crease from either step."""
+    crease, wall_px = 40.3, 2.5
+    x = np.arange(120, dtype=np.float64)[None, :, None]
+    levels = [np.array([0.40, 0.42, 0.43]), np.array([0.14, 0.15, 0.15]), np.array([0.21, 0.22, 0.22]),
+              np.array([0.74, 0.77, 0.78])]  # top face, wall, shadow, lit table
+    steps = [ndtr((x - at) / 1.0) for at in (crease, crease + wall_px, crease + wall_px + shadow_px)]
+    image = levels[0] * (1 - steps[0]) + levels[1] * (steps[0] - steps[1]) + levels[2] * (steps[1] - steps[2]) \
+        + levels[3] * steps[2]
+    image = (np.broadcast_to(image, (80, 120, 3)) + rng.normal(0, 0.003, (80, 120, 3))).astype(np.float32)
+    y = np.arange(20.0, 60.0)
+    x0 = crease + (0.0 if start == "crease" else wall_px + 1.0)
+    points = np.column_stack([np.full(len(y), x0), y])
+    found, ok, _ = fit_crease(image, points, np.tile([1.0, 0.0], (len(y), 1)), np.full(len(y), wall_px))
+    assert ok.mean() > 0.9
+    assert abs(float(np.median(found[ok, 0])) - crease) < 0.1
+
+
 def test_no_points() -> None:
     found, ok, _ = fit_crease(np.zeros((10, 10, 3), np.float32), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
     assert found.shape == (0, 2) and ok.shape == (0,)

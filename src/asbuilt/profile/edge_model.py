@@ -16,8 +16,9 @@ by ``w``. Here each profile is fitted, per linear colour channel, by
 
 with ``F`` the cumulative Gaussian of the photo's blur ``sigma``: the levels ``A, W, S, B`` by linear
 least squares (three channels at once, so a foot that differs only in colour counts), ``e`` and ``s``
-by a grid search and ``e`` refined by a parabola through the residuals, ``sigma`` as the value that
-fits the points best. The result is
+by a grid search (``s`` every pixel up to 8 px: a light low beside the part casts wider shadows than the
+wall, and a shadow's outer edge left out of the model pulls the crease towards it) and ``e`` refined by
+a parabola through the residuals, ``sigma`` as the value that fits the points best. The result is
 always the crease, to be mapped at the top face's height.
 
 No library in the stack fits such a layered edge (OpenCV refines corners and threshold crossings), so
@@ -25,6 +26,8 @@ it is written here as batched numpy least squares.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -37,21 +40,33 @@ _GRID_PX = 0.25  # grid of the edge search
 _RIDGE = 1e-4  # relative ridge on the normal equations (a band narrower than the samples is nearly empty)
 _SIGMAS = (0.6, 0.75, 0.9, 1.05, 1.25, 1.5, 1.8, 2.2)  # blur trials, px
 _START_SIGMA = 3  # the trial the search for the blur starts from (1.05 px)
-_SHADOWS = (0.0, 1.0, 2.0, 3.0, 4.0)  # widths (px) of a shadow band beyond the foot tried
+_SHADOWS = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)  # widths (px) of a shadow band beyond the foot tried
 
 
-def _sse(profiles: np.ndarray, u0: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
-    """Residual sum of squares (N,) of the best levels, given the blurred steps (cumulative Gaussians)
-    at the crease ``u0`` (S,), the foot ``u1`` (N, S) and the shadow's outer edge ``u2`` (N, S)."""
-    basis = np.empty((u1.shape[0], 4, u1.shape[1]))  # (N, 4, S): top face, wall, shadow, table; rows contiguous
-    basis[:, 0] = 1.0 - u0
-    np.subtract(u0, u1, out=basis[:, 1])
-    np.subtract(u1, u2, out=basis[:, 2])
-    basis[:, 3] = u2
-    gram = basis @ basis.transpose(0, 2, 1) + _RIDGE * u1.shape[1] * np.eye(4)
-    rhs = basis @ profiles  # (N, 4, C)
-    levels = np.linalg.solve(gram, rhs)
-    return np.sum(profiles * profiles, axis=(1, 2)) - np.sum(levels * rhs, axis=(1, 2))
+def _window_sums(values: np.ndarray, size: int) -> np.ndarray:
+    """Sums of ``size`` consecutive samples along the last axis of ``values`` (..., L), for every start:
+    (..., L - size + 1)."""
+    pre = np.concatenate([np.zeros((*values.shape[:-1], 1)), np.cumsum(values, axis=-1)], axis=-1)
+    return pre[..., size:] - pre[..., :-size]
+
+
+def _inverse_quadratic(gram: dict[tuple[int, int], Any], rhs: list[Any]) -> np.ndarray:
+    """``r' G^-1 r`` summed over the right-hand sides, for many symmetric positive definite 4 x 4 systems.
+
+    ``gram[i, j]`` (j <= i) and ``rhs[i]`` (..., C) are arrays broadcasting to one batch shape; returns
+    that shape. The Cholesky factorisation is written out elementwise: with ~100k small systems per photo,
+    ``np.linalg.solve``'s cost per matrix was most of the crease search.
+    """
+    low: dict[tuple[int, int], Any] = {}
+    solved: list[Any] = []
+    quad: Any = 0.0
+    for i in range(4):
+        for j in range(i + 1):
+            rest = gram[i, j] - sum((low[i, m] * low[j, m] for m in range(j)), 0.0)
+            low[i, j] = np.sqrt(np.maximum(rest, 1e-300)) if i == j else rest / low[j, j]
+        solved.append((rhs[i] - sum((low[i, m][..., None] * solved[m] for m in range(i)), 0.0)) / low[i, i][..., None])
+        quad = quad + np.sum(solved[i] ** 2, axis=-1)
+    return np.asarray(quad)
 
 
 def _search(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, sigma: float, grid: np.ndarray,
@@ -60,23 +75,54 @@ def _search(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, sigma: float,
     refined by a parabola: ``(e (N,), sse (N,), inside (N,) bool: the minimum is not at the range's end)``.
 
     The crease grid, the samples and the shadow widths lie on one lattice of ``_STEP_PX``, so every
-    blurred step is a slice of one cumulative Gaussian per point, evaluated once on that lattice (the
-    search tries ~150 crease and shadow pairs)."""
+    blurred step is a slice of one cumulative Gaussian per point, evaluated once on that lattice. The
+    least squares of the levels for a crease and shadow pair need only sums over the profile's window of
+    the steps, of their products and of the steps times the profile: each is a difference of two running
+    sums along the lattice (or, for the profile, one correlation), so a pair costs a 4 x 4 system per
+    point instead of passes over the samples.
+    """
     from scipy.special import ndtr
 
     n, size = len(profiles), len(x)
-    lag = [round(s / _STEP_PX) for s in _SHADOWS]
-    first = float(x[0] - grid[-1]) - max(_SHADOWS)  # the lattice of x - e - shadow, from its lowest value
-    lattice = first + _STEP_PX * np.arange(size + len(grid) + max(lag))
-    crease_step = ndtr(lattice / sigma)
-    foot_step = ndtr((lattice[None, :] - wall[:, None]) / sigma)  # (N, L)
-    top = max(lag)
-    rows = []
-    for j in range(len(grid)):
-        at = len(grid) - 1 - j + top  # lattice index of x[0] - grid[j]
-        u0, u1 = crease_step[at:at + size], foot_step[:, at:at + size]
-        rows.append(np.min([_sse(profiles, u0, u1, foot_step[:, at - k:at - k + size]) for k in lag], axis=0))
-    table = np.stack(rows)  # (G, N): the best shadow width for each crease position
+    lags = [round(s / _STEP_PX) for s in _SHADOWS]
+    top = max(lags)
+    first = float(x[0] - grid[-1]) - top * _STEP_PX  # the lattice of x - e - shadow, from its lowest value
+    lattice = first + _STEP_PX * np.arange(size + len(grid) + top)
+    crease = ndtr(lattice / sigma)  # (L,)
+    foot = ndtr((lattice[None, :] - wall[:, None]) / sigma)  # (N, L)
+    at = len(grid) - 1 - np.arange(len(grid)) + top  # lattice index of x[0] - grid[j]: where u0 and u1 start
+    # window sums, indexed by the window's start on the lattice
+    sum_c, sum_cc = _window_sums(crease, size), _window_sums(crease * crease, size)
+    sum_f, sum_ff = _window_sums(foot, size), _window_sums(foot * foot, size)
+    starts = np.lib.stride_tricks.sliding_window_view
+    prof_c = np.matmul(starts(crease, size), profiles)  # (N, A, C): profile . u0 for each start
+    prof_f = np.matmul(starts(foot, size, axis=1), profiles)  # (N, A, C): profile . u1 (or u2)
+    # u0 . u2 and u1 . u2 for a shadow ``lag`` steps wide: products of the steps ``lag`` samples apart,
+    # summed from u2's start; (N, G, K)
+    u2_at = at[None, :, None] - np.array(lags)[None, None, :]  # where u2 starts
+    rows = np.arange(n)[:, None, None]
+    cross_c = np.stack([_window_sums(crease[None, lag:] * foot[:, :foot.shape[1] - lag], size)[:, at - lag]
+                        for lag in lags], axis=2)
+    cross_f = np.stack([_window_sums(foot[:, lag:] * foot[:, :foot.shape[1] - lag], size)[:, at - lag]
+                        for lag in lags], axis=2)
+    # Gram matrix and right-hand sides on the steps (1, u0, u1, u2), each broadcasting to (N, G, K)
+    g = {(0, 0): np.full((1, 1, 1), float(size)), (0, 1): sum_c[at][None, :, None], (0, 2): sum_f[:, at][:, :, None],
+         (0, 3): sum_f[rows, u2_at], (1, 1): sum_cc[at][None, :, None],
+         (1, 2): _window_sums(crease[None, :] * foot, size)[:, at][:, :, None], (1, 3): cross_c,
+         (2, 2): sum_ff[:, at][:, :, None], (2, 3): cross_f, (3, 3): sum_ff[rows, u2_at]}
+    r = [profiles.sum(axis=1)[:, None, None, :], prof_c[:, at][:, :, None, :], prof_f[:, at][:, :, None, :],
+         prof_f[rows, u2_at]]
+
+    # the same on the levels' basis (top face 1 - u0, wall u0 - u1, shadow u1 - u2, table u2), where the
+    # ridge of the normal equations is set (a band narrower than the samples is nearly empty)
+    def level(i: int) -> list[tuple[float, int]]:
+        return [(1.0, i)] + ([(-1.0, i + 1)] if i < 3 else [])
+
+    gram = {(i, j): sum(si * sj * g[min(a, b), max(a, b)] for si, a in level(i) for sj, b in level(j))
+            + (_RIDGE * size if i == j else 0.0) for i in range(4) for j in range(i + 1)}
+    rhs = [sum(si * r[a] for si, a in level(i)) for i in range(4)]
+    sse = np.sum(profiles * profiles, axis=(1, 2))[:, None, None] - _inverse_quadratic(gram, rhs)
+    table = np.min(sse, axis=2).T  # (G, N): the best shadow width for each crease position
     table[grid[:, None] < -(wall[None, :] + reach_px)] = np.inf  # deeper inside than this point's wall
     j = np.argmin(table, axis=0)
     cols = np.arange(n)
