@@ -50,12 +50,14 @@ def _window_sums(values: np.ndarray, size: int) -> np.ndarray:
     return pre[..., size:] - pre[..., :-size]
 
 
-def _inverse_quadratic(gram: dict[tuple[int, int], Any], rhs: list[Any]) -> np.ndarray:
+def _inverse_quadratic(gram: dict[tuple[int, int], Any], rhs: list[Any], ridge: float) -> np.ndarray:
     """``r' G^-1 r`` summed over the right-hand sides, for many symmetric positive definite 4 x 4 systems.
 
     ``gram[i, j]`` (j <= i) and ``rhs[i]`` (..., C) are arrays broadcasting to one batch shape; returns
-    that shape. The Cholesky factorisation is written out elementwise: with ~100k small systems per photo,
-    ``np.linalg.solve``'s cost per matrix was most of the crease search.
+    that shape. ``ridge`` is the smallest term added to G's diagonal: no pivot of the factorisation can be
+    below it, so rounding never lets one approach zero and the quadratic blow up. The Cholesky
+    factorisation is written out elementwise: with ~100k small systems per photo, ``np.linalg.solve``'s
+    cost per matrix was most of the crease search.
     """
     low: dict[tuple[int, int], Any] = {}
     solved: list[Any] = []
@@ -63,7 +65,7 @@ def _inverse_quadratic(gram: dict[tuple[int, int], Any], rhs: list[Any]) -> np.n
     for i in range(4):
         for j in range(i + 1):
             rest = gram[i, j] - sum((low[i, m] * low[j, m] for m in range(j)), 0.0)
-            low[i, j] = np.sqrt(np.maximum(rest, 1e-300)) if i == j else rest / low[j, j]
+            low[i, j] = np.sqrt(np.maximum(rest, ridge)) if i == j else rest / low[j, j]
         solved.append((rhs[i] - sum((low[i, m][..., None] * solved[m] for m in range(i)), 0.0)) / low[i, i][..., None])
         quad = quad + np.sum(solved[i] ** 2, axis=-1)
     return np.asarray(quad)
@@ -121,7 +123,7 @@ def _search(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, sigma: float,
     gram = {(i, j): sum(si * sj * g[min(a, b), max(a, b)] for si, a in level(i) for sj, b in level(j))
             + (_RIDGE * size if i == j else 0.0) for i in range(4) for j in range(i + 1)}
     rhs = [sum(si * r[a] for si, a in level(i)) for i in range(4)]
-    sse = np.sum(profiles * profiles, axis=(1, 2))[:, None, None] - _inverse_quadratic(gram, rhs)
+    sse = np.sum(profiles * profiles, axis=(1, 2))[:, None, None] - _inverse_quadratic(gram, rhs, _RIDGE * size)
     table = np.min(sse, axis=2).T  # (G, N): the best shadow width for each crease position
     table[grid[:, None] < -(wall[None, :] + reach_px)] = np.inf  # deeper inside than this point's wall
     j = np.argmin(table, axis=0)
