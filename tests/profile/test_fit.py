@@ -252,3 +252,15 @@ def test_a_hole_that_is_a_sliver_is_left_out() -> None:
     assert len(measured.holes) == 1 and measured.holes[0].circle is not None
     assert measured.holes[0].circle.radius_mm == pytest.approx(3.0, abs=1e-3)
     assert measured.area_mm2 == pytest.approx(1200.0 - np.pi * 9.0, rel=1e-3)
+
+
+def test_p99_of_the_spans_is_numpys_quantile() -> None:
+    """The spans' 99th-percentile residual, taken from a partial sort, is the number ``np.quantile`` gives
+    (its index, weight and interpolation), so that a span fits or not exactly as before."""
+    from asbuilt.profile.fit import _p99_abs
+
+    rng = np.random.default_rng(7)
+    for n in [1, 2, 3, 7, 99, 100, 101, 250, 1000]:
+        for _ in range(30):
+            residuals = rng.normal(size=n) * rng.uniform(1e-3, 10.0)
+            assert _p99_abs(residuals) == float(np.quantile(np.abs(residuals), 0.99))

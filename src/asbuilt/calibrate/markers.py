@@ -64,27 +64,34 @@ def refine_marker_corners(channel: np.ndarray, corners_px: np.ndarray, intrinsic
     if side < 12.0:
         return None
     centre = c.mean(axis=0)
-    lines = []
+    # the four sides' points in one pass (the located points and their undistortion do not depend on
+    # which others are located with them; one call each instead of four halves the time per marker)
+    n_pts = max(6, int(side * 0.7))
+    t = np.linspace(0.15, 0.85, n_pts)
+    points, normals = [], []
     for k in range(4):
         a, b = c[k], c[(k + 1) % 4]
-        n_pts = max(6, int(side * 0.7))
-        t = np.linspace(0.15, 0.85, n_pts)
         pts = a + t[:, None] * (b - a)
         e = (b - a) / np.linalg.norm(b - a)
         normal = np.array([e[1], -e[0]])
         if np.dot(pts.mean(axis=0) - centre, normal) < 0:
             normal = -normal
-        search = float(min(4.0, max(2.0, side / 16.0)))
-        refined, ok = edge_points_along(channel, pts, np.broadcast_to(normal, pts.shape).copy(), search_px=search)
-        refined = refined[ok]
-        if len(refined) < 4:
-            return None
-        if intrinsics is not None and intrinsics.has_distortion:
-            refined = intrinsics.undistort_points(refined)
-        m = refined.mean(axis=0)
-        _, _, vt = np.linalg.svd(refined - m, full_matrices=False)
-        d = vt[0]
-        lines.append((m, d))
+        points.append(pts)
+        normals.append(np.broadcast_to(normal, pts.shape))
+    search = float(min(4.0, max(2.0, side / 16.0)))
+    refined, ok = edge_points_along(channel, np.vstack(points), np.vstack(normals), search_px=search)
+    which = np.repeat(np.arange(4), n_pts)[ok]
+    refined = refined[ok]
+    if np.bincount(which, minlength=4).min() < 4:
+        return None
+    if intrinsics is not None and intrinsics.has_distortion:
+        refined = intrinsics.undistort_points(refined)
+    lines = []
+    for k in range(4):
+        on_side = refined[which == k]
+        m = on_side.mean(axis=0)
+        _, _, vt = np.linalg.svd(on_side - m, full_matrices=False)
+        lines.append((m, vt[0]))
     out = np.empty((4, 2))
     for k in range(4):
         (p1, d1), (p2, d2) = lines[(k - 1) % 4], lines[k]

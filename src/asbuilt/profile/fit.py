@@ -143,12 +143,32 @@ def _douglas_peucker(points: np.ndarray, i: int, j: int, eps: float, out: list[i
             stack.append((mid, b))
 
 
+def _p99_abs(residuals: np.ndarray) -> float:
+    """``np.quantile(np.abs(residuals), 0.99)`` (linear interpolation), the same number, from a partial sort.
+
+    ``np.quantile``'s overhead (~0.15 ms a call) was a fifth of the primitive fitting, which asks for
+    this hundreds of times per photo; the index, the weight and the interpolation are numpy's own.
+    """
+    values = np.abs(residuals)
+    n = values.size
+    q = 0.99
+    position = (n - 1) * q  # numpy's virtual index for its "linear" method
+    if position >= n - 1:  # one value
+        return float(values.max())
+    low = math.floor(position)
+    pair = np.partition(values, [low, low + 1])[[low, low + 1]]
+    below, above = float(pair[0]), float(pair[1])
+    weight = position - low
+    diff = above - below
+    return above - diff * (1.0 - weight) if weight >= 0.5 else below + diff * weight
+
+
 def _fit_span(points: np.ndarray, tol: float) -> tuple[str, float, float] | None:
     """Best primitive for an open run of points: (kind, sse, p99) or None."""
     if len(points) < 3:
         return None
     _, _, res = fit_line(points)
-    p99 = float(np.quantile(np.abs(res), 0.99))
+    p99 = _p99_abs(res)
     if p99 <= tol:
         return "line", float(res @ res), p99
     if len(points) < 6:
@@ -158,7 +178,7 @@ def _fit_span(points: np.ndarray, tol: float) -> tuple[str, float, float] | None
     length = float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
     if fit.radius_mm > 20.0 * max(length, chord, 1e-9):
         return None
-    p99 = float(np.quantile(np.abs(fit.residuals_mm), 0.99))
+    p99 = _p99_abs(fit.residuals_mm)
     if p99 <= tol:
         return "arc", float(fit.residuals_mm @ fit.residuals_mm), p99
     return None
@@ -259,7 +279,7 @@ def _fit_ring(p: np.ndarray, *, tolerance_mm: float, corner_deg: float) -> list[
         raise InvalidValueError(f"fit_primitives: a ring needs at least 8 points, got {n}")
     tol = float(tolerance_mm)
     whole = fit_circle(p)
-    if float(np.quantile(np.abs(whole.residuals_mm), 0.99)) <= tol:
+    if _p99_abs(whole.residuals_mm) <= tol:
         return [FittedPrimitive(Circle2D(whole.center_mm, whole.radius_mm), whole.rms_mm,
                                 float(np.abs(whole.residuals_mm).max()), n, 0, n - 1)]
     # breakpoints on the ring, starting at the point farthest from point 0 and its own farthest
