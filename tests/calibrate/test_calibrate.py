@@ -70,9 +70,10 @@ def test_no_markers_is_a_detection_error(rng: np.random.Generator) -> None:
 
 
 def _disc_image(center: tuple[float, float], radius: float, *, size: tuple[int, int] = (480, 640),
-                k: int = 8, grain: float = 0.0) -> np.ndarray:
+                k: int = 8, grain: float = 0.0, covered_below: float | None = None) -> np.ndarray:
     """A red disc on grey paper (or, with ``grain``, a tan table whose brightness varies by that share in
-    blotches a few pixels wide), box-filtered exactly by k x k supersampling, sRGB-ish gamma 2.2."""
+    blotches a few pixels wide), box-filtered exactly by k x k supersampling, sRGB-ish gamma 2.2. With
+    ``covered_below``, a grey part lies over everything below that row (a slanted edge through it)."""
     import cv2
 
     h, w = size
@@ -85,6 +86,9 @@ def _disc_image(center: tuple[float, float], radius: float, *, size: tuple[int, 
         noise = cv2.resize(noise / noise.std(), (w * k, h * k), interpolation=cv2.INTER_LINEAR)
         background = np.array([0.30, 0.42, 0.52]) * np.clip(1.0 + grain * noise, 0.2, None)[..., None]
     lin = np.where(inside[..., None], np.array([0.04, 0.05, 0.75]), background)
+    if covered_below is not None:
+        part = ys - covered_below > 0.3 * (xs - center[0])
+        lin = np.where(part[..., None], np.array([0.40, 0.40, 0.42]), lin)
     lin = cv2.resize(lin, (w, h), interpolation=cv2.INTER_AREA)
     lin = cv2.GaussianBlur(lin, (0, 0), 0.7)
     return np.clip(np.rint(255 * lin ** (1 / 2.2)), 0, 255).astype(np.uint8)
@@ -107,6 +111,21 @@ def test_circle_sticker_on_a_grainy_table() -> None:
     ref, circle, _ = circle_mapping(image, 20.0)
     assert abs(ref.mapping.mm_per_px - 20.0 / 200.5) / (20.0 / 200.5) < 5e-4
     assert circle.residual_px < 0.1
+
+
+def test_a_sticker_partly_under_the_part() -> None:
+    """A grey part lies over a third of the sticker's edge: that stretch of the red blob's boundary is the
+    part's edge, inside the circle. It is left out (with a warning) and the scale stays within 0.1 %;
+    an ellipse through every edge point came out 2.2 % small on a held-out benchmark photo, and ~5 % here.
+    Covered over more than half its edge, the sticker gives no scale."""
+    image = _disc_image((301.3, 222.7), 100.25, grain=0.35, covered_below=222.7 + 50.0)
+    ref, circle, notes = circle_mapping(image, 20.0)
+    assert 0.25 < circle.covered_share < 0.5
+    assert abs(ref.mapping.mm_per_px - 20.0 / 200.5) / (20.0 / 200.5) < 1e-3
+    assert any("covered" in note for note in notes)
+    assert not any("elliptical" in note for note in notes)
+    with pytest.raises(DetectionError):
+        circle_mapping(_disc_image((301.3, 222.7), 100.25, grain=0.35, covered_below=222.7 - 15.0), 20.0)
 
 
 def test_circle_missing_or_wrong_colour() -> None:

@@ -22,6 +22,11 @@ from asbuilt.geometry.camera import CameraIntrinsics
 
 __all__ = ["COLOR_HUES_DEG", "CircleReference", "circle_mapping", "detect_circle_reference", "parse_color"]
 
+MAX_COVERED_SHARE = 0.5  # more of the sticker's edge covered than this: no scale is taken from it
+_COVER_MIN_CHROMA = 0.03  # smallest chromaticity difference between the table and what covers the sticker
+_COVER_SEPARATION = 6.0  # ... and that difference over the spread within the two groups of edge points
+_COVER_GROW = 0.03  # share of the contour by which a covered stretch is widened on either side
+
 COLOR_HUES_DEG = {"red": 0.0, "orange": 30.0, "yellow": 60.0, "green": 120.0, "cyan": 180.0, "blue": 240.0,
                   "magenta": 300.0}
 
@@ -32,7 +37,8 @@ class CircleReference:
 
     ``center_px (2,)``, ``axes_px`` (major, minor) full lengths, ``angle_deg`` of the major axis,
     ``edge_px (N, 2)`` refined edge points, ``residual_px`` RMS distance of the edge to the ellipse,
-    ``mask`` (H, W) bool of the blob.
+    ``mask`` (H, W) bool of the blob, ``covered_share`` the share of its edge left out as covered by
+    something else than the table (a part beside or over it).
     """
 
     center_px: np.ndarray
@@ -41,6 +47,7 @@ class CircleReference:
     edge_px: np.ndarray
     residual_px: float
     mask: np.ndarray
+    covered_share: float = 0.0
 
 
 def parse_color(text: str | None) -> float | None:
@@ -131,24 +138,93 @@ def detect_circle_reference(image: np.ndarray, *, color: str | None = None) -> C
     blind = c_in - (c_in @ c_out) / max(float(c_out @ c_out), 1e-12) * c_out
     weights = [np.array([0.0722, 0.7152, 0.2126]), np.eye(3)[int(np.argmax(np.abs(c_in - c_out)))],
                blind / max(float(np.linalg.norm(blind)), 1e-12)]
-    fits = [f for f in (_edge_ellipse(np.ascontiguousarray(channels @ w.astype(np.float32)), contour) for w in weights)
-            if f is not None]
+    hidden = _covered(channels, contour, c_out)
+    fits = [f for f in (_edge_ellipse(np.ascontiguousarray(channels @ w.astype(np.float32)), contour, hidden)
+                        for w in weights) if f is not None]
     if not fits:
         raise DetectionError("the circular sticker's edge could not be located", hint="is the photo sharp?")
     edge, (cx, cy), major, minor, angle, residual = min(fits, key=lambda f: f[5])
+    covered = 0.0
+    if hidden.any():  # the share of the circle's circumference not seen along the blob's boundary
+        steps = np.linalg.norm(np.roll(contour, -1, axis=0) - contour, axis=1)
+        covered = max(0.0, 1.0 - float(steps[~hidden].sum()) / (math.pi * (major + minor) / 2.0))
+    if covered > MAX_COVERED_SHARE:
+        raise DetectionError(
+            f"{100 * covered:.0f} % of the sticker's edge is covered (by the part or another object): too little "
+            "of its circle is in view to give the scale",
+            hint="place the sticker on the table clear of the part and take the photo again",
+        )
     return CircleReference(np.array([cx, cy], dtype=np.float64), (float(major), float(minor)), float(angle % 180.0),
-                           edge, residual, blob)
+                           edge, residual, blob, covered)
 
 
-def _edge_ellipse(channel: np.ndarray, contour: np.ndarray
+def _covered(channels: np.ndarray, contour: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """(N,) bool: the points of the blob's closed ``contour`` (N, 2) px where something else than the table
+    lies just outside it (a part resting on or beside the sticker), widened along the contour.
+
+    There the blob's boundary is that object's edge, inside the sticker's circle: an ellipse through it
+    came out 2.2 % small on a held-out benchmark photo. The colour 4 px outside each point (linear
+    ``channels`` (H, W, 3)) is taken as a chromaticity, which the table's grain (brighter and darker
+    patches of one colour) barely changes: where the points' chromaticities fall into two groups
+    ``_COVER_SEPARATION`` spreads and ``_COVER_MIN_CHROMA`` apart, the group farther from the table's
+    colour (``table`` (3,), the median around the blob) is covered. Each covered stretch is widened by
+    ``_COVER_GROW`` of the contour on either side, where the other object's edge meets the sticker's at a
+    shallow angle.
+    """
+    n = len(contour)
+    if n < 16:
+        return np.zeros(n, bool)
+    tangent = np.roll(contour, -3, axis=0) - np.roll(contour, 3, axis=0)
+    normal = np.column_stack([tangent[:, 1], -tangent[:, 0]])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    normal *= np.where(np.sum((contour - contour.mean(axis=0)) * normal, axis=1) < 0, -1.0, 1.0)[:, None]
+    h, w = channels.shape[:2]
+    probe = np.rint(contour + 4.0 * normal).astype(np.int64)
+    colour = channels[np.clip(probe[:, 1], 0, h - 1), np.clip(probe[:, 0], 0, w - 1)].astype(np.float64)
+    chroma = colour / np.maximum(colour.sum(axis=1, keepdims=True), 1e-6)
+    # the chromaticities along their main axis of variation, split into two groups where the variance
+    # between them is largest (Otsu): something else lies outside the sticker where the two groups stand
+    # clear of each other (the table's own variation, up to ~0.09 on textured tables, is one spread-out
+    # group); the covered group is the one farther from the table's colour
+    mean = chroma.mean(axis=0)
+    axis = np.linalg.svd(chroma - mean, full_matrices=False)[2][0]
+    along = (chroma - mean) @ axis
+    order = np.argsort(along)
+    ranked = along[order]
+    count = np.arange(1, n)
+    low_sum, low_sq = np.cumsum(ranked)[:-1], np.cumsum(ranked ** 2)[:-1]
+    low_mean, high_mean = low_sum / count, (ranked.sum() - low_sum) / (n - count)
+    within = (low_sq - count * low_mean ** 2 + (np.sum(ranked ** 2) - low_sq) - (n - count) * high_mean ** 2) / n
+    k = int(np.argmax(count * (n - count) * (high_mean - low_mean) ** 2))
+    gap = float(high_mean[k] - low_mean[k])
+    if gap < _COVER_MIN_CHROMA or gap < _COVER_SEPARATION * math.sqrt(max(float(within[k]), 1e-18)):
+        return np.zeros(n, bool)
+    upper = np.zeros(n, bool)
+    upper[order[k + 1:]] = True
+    table_chroma = table / max(float(table.sum()), 1e-6)
+    far = [float(np.linalg.norm(chroma[group].mean(axis=0) - table_chroma)) for group in (~upper, upper)]
+    covered = upper if far[1] > far[0] else ~upper
+    if not covered.any():
+        return covered
+    grow = max(3, round(_COVER_GROW * n))
+    kernel = np.ones(2 * grow + 1)
+    padded = np.concatenate([covered[-grow:], covered, covered[:grow]]).astype(np.float64)
+    return np.convolve(padded, kernel, mode="valid") > 0
+
+
+def _edge_ellipse(channel: np.ndarray, contour: np.ndarray, hidden: np.ndarray
                   ) -> tuple[np.ndarray, tuple[float, float], float, float, float, float] | None:
     """The sticker's edge on one channel and the ellipse through it: ``(edge points (M, 2), centre, major,
-    minor, angle_deg, rms residual px)``; None when fewer than 12 edge points are found."""
+    minor, angle_deg, rms residual px)``; None when fewer than 12 edge points are found. Edge points
+    nearest to a ``hidden`` (N,) bool point of the blob's ``contour`` (N, 2) are left out."""
     import cv2
+    from scipy.spatial import cKDTree
 
     from asbuilt.profile.outline import refine_ring
 
     edge, _, ok = refine_ring(channel, contour, outward_is_brighter=None, search_px=4.0)
+    if hidden.any():
+        ok &= ~hidden[cKDTree(contour).query(edge)[1]]
     edge = edge[ok]
     if len(edge) < 12:
         return None
@@ -209,6 +285,9 @@ def circle_mapping(image: np.ndarray, diameter_mm: float, *, color: str | None =
     camera = np.array([nadir[0], nadir[1], reference_height_mm + f * s])
     n_edge = len(ref.edge_px)
     rel = math.hypot(2.0 * ref.residual_px / math.sqrt(n_edge / 2.0) / major, 0.0)
+    if ref.covered_share > 0.0:
+        notes.append(f"{100 * ref.covered_share:.0f} % of the sticker's edge is covered (by the part or another "
+                     "object) and was left out of its circle; keep the sticker clear of the part")
     eccentric = 1.0 - ref.axes_px[1] / ref.axes_px[0]
     if eccentric > 0.02:
         notes.append(f"the sticker looks {100 * eccentric:.1f} % elliptical: the camera is tilted by about "
