@@ -104,10 +104,13 @@ def _candidates(image: np.ndarray, hue_deg: float | None) -> tuple[np.ndarray, n
 def detect_circle_reference(image: np.ndarray, *, color: str | None = None) -> CircleReference:
     """Find the circular sticker in a BGR photo.
 
+    Where a part (or anything but the table) covers a stretch of its edge, that stretch is left out of
+    the ellipse (:func:`_covered`) and ``covered_share`` says how much of the circle it was.
+
     Raises
     ------
     DetectionError
-        No round coloured blob is in view.
+        No round coloured blob is in view, or more than half of its edge is covered.
     """
     import cv2
 
