@@ -65,7 +65,7 @@ def refine_marker_corners(channel: np.ndarray, corners_px: np.ndarray, intrinsic
         return None
     centre = c.mean(axis=0)
     # the four sides' points in one pass (the located points and their undistortion do not depend on
-    # which others are located with them; one call each instead of four halves the time per marker)
+    # which others are located with them, so one call each serves the four sides)
     n_pts = max(6, int(side * 0.7))
     t = np.linspace(0.15, 0.85, n_pts)
     points, normals = [], []
