@@ -3,6 +3,7 @@
     python -m benchmarks.measure_bench            # everything; JSON in benchmarks/results/measure.json
     python -m benchmarks.measure_bench --quick    # 4 small photos, no speed curve (development)
     python -m benchmarks.measure_bench --held-out # the 44 photos drawn with other seeds, accuracy only
+    python -m benchmarks.measure_bench --held-out --seed 4040   # ... drawn with seed 4040 instead
     python -m benchmarks.measure_bench --summary-only   # the tables again from results/measure.json
     python -m benchmarks.measure_bench --renders DIR    # keep the rendered photos in DIR and reuse them
     python -m benchmarks.measure_bench job PHOTO.npz REPEATS   # one speed job in this process (used by the table)
@@ -20,7 +21,10 @@ two lights. The measurement gets the camera calibration (``--calibration``) and 
 (``--thickness``), as a user would give them.
 
 **Held out.** ``--held-out`` draws the same 44 kinds of photo with another seed (``HELD_OUT_SEED``):
-the methods were developed against the photos above, and these tell how far that carries.
+the methods were developed against the photos above, and these tell how far that carries. Some of
+those photos have since been looked at to find causes of error (3030: photos 10, 18, 35), so
+``--seed N`` draws the set with a seed of one's choice (``results/measure_held_out_N.json``): a seed
+measured once and never looked into is a fresh test.
 
 **Truth.** The part's exact top profile placed in the world; width and height of its minimum-area
 rectangle (shapely's ``oriented_envelope``), hole diameters. Holes are matched to the measured ones
@@ -806,9 +810,11 @@ def _report(rows: list[dict[str, Any]], speed: list[dict[str, Any]], real: list[
     print(f"\nwrote {path}")
 
 
-def main(quick: bool = False, held_out: bool = False, renders: Path | None = None) -> None:
+def main(quick: bool = False, held_out: bool = False, renders: Path | None = None,
+         seed: int = HELD_OUT_SEED) -> None:
     if held_out:  # the same kinds of photos, seeded apart from the ones the methods were developed on
-        _report(_accuracy(False, HELD_OUT_SEED, renders), [], [], "measure_held_out")
+        name = "measure_held_out" if seed == HELD_OUT_SEED else f"measure_held_out_{seed}"
+        _report(_accuracy(False, seed, renders), [], [], name)
         return
     rows = _accuracy(quick, renders=renders)
     speed = [] if quick else _speed()
@@ -831,4 +837,5 @@ if __name__ == "__main__":
         resummarize("measure_quick" if "--quick" in sys.argv else "measure")
     else:
         folder = Path(sys.argv[sys.argv.index("--renders") + 1]) if "--renders" in sys.argv[:-1] else None
-        main(quick="--quick" in sys.argv, held_out="--held-out" in sys.argv, renders=folder)
+        chosen = int(sys.argv[sys.argv.index("--seed") + 1]) if "--seed" in sys.argv[:-1] else HELD_OUT_SEED
+        main(quick="--quick" in sys.argv, held_out="--held-out" in sys.argv, renders=folder, seed=chosen)
