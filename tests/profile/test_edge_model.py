@@ -97,6 +97,30 @@ def test_a_step_found_on_a_shadows_outer_edge_moves_onto_the_part(shadow_level: 
     assert abs(float(np.median(mm[:, 0])) - (edge if moved else outer)) < 0.1
 
 
+@pytest.mark.parametrize(("shadow_level", "moved"), [(0.40, True), (0.54, False)])
+def test_a_point_placed_by_colour_in_a_grey_shadow_moves_onto_the_part(shadow_level: float, moved: bool,
+                                                                       rng: np.random.Generator) -> None:
+    """A grey part (0.55) beside its wide grey shadow on grey paper (a side light): a point placed by colour
+    alone 5 px out in the shadow (noisy, JPEG-blurred colour did that on a fresh benchmark photo, +1.8 %)
+    moves in onto the fall of brightness where the shadow starts. A shadow about as bright as the part
+    (a fall under 15 %) moves nothing."""
+    from asbuilt.profile.rectify import outline_to_mm
+
+    x = np.arange(120, dtype=np.float64)[None, :]
+    edge = 50.3
+    u0 = ndtr((x - edge) / 0.9)
+    grey = 0.55 * (1 - u0) + shadow_level * u0  # the shadow fills the rest of the window
+    image = np.repeat(np.broadcast_to(grey, (80, 120))[..., None], 3, axis=2) + rng.normal(0, 0.003, (80, 120, 3))
+    y = np.arange(20.0, 60.0)
+    placed = edge + 5.0
+    points = np.column_stack([np.full(len(y), placed), y])
+    mm, on_top, _ = outline_to_mm(image.astype(np.float32), points, np.tile([1.0, 0.0], (len(y), 1)),
+                               _mapping_from_far_above(), 5.0,  # type: ignore[arg-type]
+                               by_colour=np.ones(len(y), bool))
+    assert on_top.all()
+    assert abs(float(np.median(mm[:, 0])) - (edge if moved else placed)) < 0.1
+
+
 @pytest.mark.parametrize(("part", "moved"), [((0.34, 0.31, 0.30), True), ((0.05, 0.09, 0.12), True),
                                                ((0.31, 0.31, 0.31), False)])
 def test_a_shadow_as_dark_as_the_part_is_told_from_it_by_colour(part: tuple[float, float, float], moved: bool,

@@ -31,7 +31,7 @@ import numpy as np
 
 __all__ = ["Ring", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray", "log_chromaticity",
            "longest_gap", "normal_profiles", "part_colour_ends_inside", "refine_outline", "refine_ring",
-           "step_inside_dark_band", "subpixel_rings", "trace_regions"]
+           "shadow_starts_inside", "step_inside_dark_band", "subpixel_rings", "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 
@@ -373,6 +373,42 @@ def step_inside_dark_band(linear: np.ndarray, points: np.ndarray, normals: np.nd
     pos = _half_level(prof, rows, idx, np.full(len(rows), round(1.0 / step)), stretch=round(0.5 / step))
     move = (band < (1.0 - darker) * beyond) & np.isfinite(pos)
     out[rows[move]] += (offsets[0] + pos[move] * step)[:, None] * np.asarray(normals, dtype=np.float64)[rows[move]]
+    return out
+
+
+def shadow_starts_inside(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, *, reach_px: float = 8.0,
+                         min_drop: float = 0.15) -> np.ndarray:
+    """Edge points (N, 2) moved in onto a sharp fall of brightness up to ``reach_px`` inside them, where
+    the luminance drops outwards there by at least ``min_drop`` of the level inside it (a shadow begins);
+    other points are returned unchanged.
+
+    For points placed where the chromaticity passes half-way (a part about as bright as its shadow), the
+    part's edge cannot lie beyond the place where its own light ends: on a grey part beside its grey
+    shadow on grey paper (a side light), JPEG-blurred and noisy colour in the shadow put those points
+    4-15 px out into it (fresh benchmark photo 4040/17, +1.8 %). Where a shadow as dark as the part
+    begins at the part's edge (a light beside the camera) no such fall exists and the points stay.
+    ``linear``: (H, W, 3) or (H, W) linear light.
+    """
+    step = 0.25
+    offsets = np.arange(-reach_px, 1.0 + 1e-9, step)
+    lum = linear @ np.array([0.0722, 0.7152, 0.2126], dtype=np.float32) if linear.ndim == 3 else linear
+    prof = normal_profiles(np.asarray(lum, dtype=np.float32), points, normals, offsets)
+    rows, idx, rise = _steps(prof, step, 0.01)
+    out = np.array(points, dtype=np.float64)
+    m = max(1, round(1.5 / step))
+    inner = prof[rows, np.maximum(idx - m, 0)]
+    cand = (rise < 0) & (-rise >= min_drop * np.maximum(inner, 1e-6))
+    rows, idx = rows[cand], idx[cand]
+    if rows.size == 0:
+        return out
+    last = np.concatenate([rows[1:] != rows[:-1], [True]])  # the outermost fall of each row (indices ascend)
+    rows, idx = rows[last], idx[last]
+    # the half level between the levels 2-2.5 px either side (a shadow wide enough to mislead the colour
+    # is a plateau there)
+    pos = _half_level(prof, rows, idx, np.full(len(rows), round(2.0 / step)), stretch=round(0.5 / step))
+    ok = np.isfinite(pos)
+    rows, pos = rows[ok], pos[ok]
+    out[rows] += (offsets[0] + pos * step)[:, None] * np.asarray(normals, dtype=np.float64)[rows]
     return out
 
 

@@ -26,6 +26,8 @@ MAX_MERGED_WALL_PX = 4.0  # walls up to this wide merge with the blur into one s
 MAX_SLIDE_PX = 6.0  # parallax along the edge (px) up to which a merged wall's crease is read on the top face
 SHADOW_REACH_PX = 4.5  # how far inside the step found the part's own edge is looked for, past a shadow band
 SHADOW_DARKER = 0.1  # a shadow band is darker than the lit table beyond it by at least this share
+SHADOW_START_REACH_PX = 8.0  # how far inside a point placed by colour a shadow's start is looked for
+SHADOW_START_DROP = 0.15  # ... a fall of brightness by at least this share of the level inside it
 PARTNER_TOL_PX = 1.0  # how far outside the outline a point's partner at the other height may fall (noise)
 
 
@@ -148,7 +150,9 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     the part's shadow (a band 1-4 px wide cast by a light beside the camera or a low side light) is
     moved in onto the part's (:func:`~asbuilt.profile.outline.step_inside_dark_band`), and where that band is
     about as dark as the part, onto the place where the part's colour ends
-    (:func:`~asbuilt.profile.outline.part_colour_ends_inside`).
+    (:func:`~asbuilt.profile.outline.part_colour_ends_inside`). A point placed by colour alone there is
+    moved in onto a sharp fall of brightness inside it (:func:`~asbuilt.profile.outline.shadow_starts_inside`):
+    the part's edge is not beyond the place where its own light ends.
 
     The wall's sign comes from the outline's normals, which wobble by 10-20 degrees along a side (they
     are the mask's); where the parallax is 20-30 px that flips the sign on walls up to ~8 px wide, and
@@ -166,7 +170,7 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     JPEG has no such points).
     """
     from asbuilt.profile.edge_model import fit_crease
-    from asbuilt.profile.outline import part_colour_ends_inside, step_inside_dark_band
+    from asbuilt.profile.outline import part_colour_ends_inside, shadow_starts_inside, step_inside_dark_band
 
     pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
     nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
@@ -189,6 +193,11 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
                                        darker=SHADOW_DARKER)
         inside = part_colour_ends_inside(linear, inside, nrm[hidden], reach_px=SHADOW_REACH_PX,
                                          darker=SHADOW_DARKER)
+        if by_colour is not None:  # placed by colour: not beyond the place where the part's own light ends
+            placed = np.flatnonzero(np.asarray(by_colour, bool)[hidden])
+            if placed.size:
+                inside[placed] = shadow_starts_inside(linear, inside[placed], nrm[hidden][placed],
+                                                      reach_px=SHADOW_START_REACH_PX, min_drop=SHADOW_START_DROP)
         mm[hidden] = mapping.to_plane(inside, thickness_mm)
     if thickness_mm <= 0.0:
         return mm, on_top, np.ones(len(pts), bool)
