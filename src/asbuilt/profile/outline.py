@@ -34,6 +34,7 @@ __all__ = ["Ring", "edge_points_along", "edge_sigma_px", "linear_channels", "lin
            "shadow_starts_inside", "step_inside_dark_band", "subpixel_rings", "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
+_LUMA_BGR = np.array([0.0722, 0.7152, 0.2126])  # Rec. 709 luminance weights of linear B, G, R
 
 
 def _lut() -> np.ndarray:
@@ -339,6 +340,15 @@ def _consistent(shift: np.ndarray, ok: np.ndarray, half: int = 4, tol_px: float 
     return ok & enough & (np.abs(shift - np.nan_to_num(med)) <= tol_px)
 
 
+def _luminance_steps(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, offsets: np.ndarray
+                     ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Luminance profiles (N, S) of linear light (H, W, 3) or (H, W) along the normals at ``offsets``
+    (px, 0.25 apart), and their sharp steps (:func:`_steps`: rows, indices, contrasts)."""
+    lum = linear @ _LUMA_BGR.astype(np.float32) if linear.ndim == 3 else linear
+    prof = normal_profiles(np.asarray(lum, dtype=np.float32), points, normals, offsets)
+    return prof, _steps(prof, float(offsets[1] - offsets[0]), 0.01)
+
+
 def step_inside_dark_band(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, *, reach_px: float = 4.5,
                           darker: float = 0.1) -> np.ndarray:
     """Edge points (N, 2) moved in onto a sharp step up to ``reach_px`` inside them, across a dark band.
@@ -351,9 +361,7 @@ def step_inside_dark_band(linear: np.ndarray, points: np.ndarray, normals: np.nd
     """
     step = 0.25
     offsets = np.arange(-reach_px, 2.5 + 1e-9, step)
-    lum = linear @ np.array([0.0722, 0.7152, 0.2126], dtype=np.float32) if linear.ndim == 3 else linear
-    prof = normal_profiles(np.asarray(lum, dtype=np.float32), points, normals, offsets)
-    rows, idx, rise = _steps(prof, step, 0.01)
+    prof, (rows, idx, rise) = _luminance_steps(linear, points, normals, offsets)
     out = np.array(points, dtype=np.float64)
     centre = int(np.argmin(np.abs(offsets)))
     strongest = np.zeros(len(out))
@@ -391,9 +399,7 @@ def shadow_starts_inside(linear: np.ndarray, points: np.ndarray, normals: np.nda
     """
     step = 0.25
     offsets = np.arange(-reach_px, 1.0 + 1e-9, step)
-    lum = linear @ np.array([0.0722, 0.7152, 0.2126], dtype=np.float32) if linear.ndim == 3 else linear
-    prof = normal_profiles(np.asarray(lum, dtype=np.float32), points, normals, offsets)
-    rows, idx, rise = _steps(prof, step, 0.01)
+    prof, (rows, idx, rise) = _luminance_steps(linear, points, normals, offsets)
     out = np.array(points, dtype=np.float64)
     m = max(1, round(1.5 / step))
     inner = prof[rows, np.maximum(idx - m, 0)]
@@ -468,7 +474,7 @@ def part_colour_ends_inside(linear: np.ndarray, points: np.ndarray, normals: np.
     if rows.size == 0:
         return out
     cross = cross[rows]
-    lum = colour[rows] @ np.array([0.0722, 0.7152, 0.2126])
+    lum = colour[rows] @ _LUMA_BGR
     lo = np.floor(cross).astype(np.int64) + round(0.75 / step)
     hi = centre - round(0.5 / step)
     beyond = lum[:, centre + plateau:].mean(axis=1)
@@ -587,7 +593,7 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
     offsets = np.arange(-search_px, search_px + step / 2, step)
     if linear.ndim == 3:
         colour = normal_profiles(linear[..., :3], pts, nrm, offsets)
-        gray = colour @ np.array([0.0722, 0.7152, 0.2126])
+        gray = colour @ _LUMA_BGR
         shift, by_colour = _part_edges(gray, offsets, min_contrast, colour_profiles=colour)
     else:
         shift, by_colour = _part_edges(normal_profiles(linear, pts, nrm, offsets), offsets, min_contrast)
