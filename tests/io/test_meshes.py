@@ -59,6 +59,26 @@ def test_float32_formats_are_not_exact(tmp_path: Path, mesh: Mesh) -> None:
     assert 1e-9 < error < FLOAT32_MM
 
 
+def test_binary_stl_is_read_as_trimesh_reads_it(tmp_path: Path, mesh: Mesh) -> None:
+    """asbuilt reads binary STL with numpy (trimesh's import is slower than the reading): same mesh."""
+    import trimesh
+
+    write_mesh(tmp_path / "m.stl", mesh)
+    ours = read_mesh(tmp_path / "m.stl", units="cm")
+    theirs = trimesh.load(str(tmp_path / "m.stl"), file_type="stl", force="mesh", process=False)
+    np.testing.assert_array_equal(ours.vertices_mm, np.asarray(theirs.vertices, dtype=np.float64) * 10.0)
+    np.testing.assert_array_equal(ours.faces, theirs.faces)
+
+
+def test_binary_stl_with_nan_corners_is_refused(tmp_path: Path, mesh: Mesh, write_bytes: Writer) -> None:
+    write_mesh(tmp_path / "m.stl", mesh)
+    data = bytearray((tmp_path / "m.stl").read_bytes())
+    data[84 + 12:84 + 16] = np.float32(np.nan).tobytes()  # x of the first corner of the first triangle
+    with pytest.raises(InputError, match="non-finite") as info:
+        read_mesh(write_bytes("nan.stl", bytes(data)))
+    assert "nan.stl" in str(info.value)
+
+
 def test_ply_keeps_vertex_colours(tmp_path: Path, mesh: Mesh, rng: np.random.Generator) -> None:
     colors = rng.integers(0, 256, mesh.vertices_mm.shape).astype(np.uint8)
     write_mesh(tmp_path / "c.ply", Mesh(mesh.vertices_mm, mesh.faces, colors))

@@ -98,7 +98,17 @@ def read_mesh(path: PathLike, *, units: str | None = None, format: str | None = 
             _check_stl(p)
         file_unit = _3mf_unit(p) if fmt == "3mf" else None
     declared, scale = _resolve_units(p, units, file_unit)
+    if fmt == "stl" and _is_exact_binary_stl(p):
+        mesh = _read_stl_binary(p, scale)
+    else:
+        mesh = _read_with_trimesh(p, fmt, expected, scale)
+    low, high = mesh.bounds_mm()
+    check_extent_plausible(float(np.linalg.norm(high - low)), source=p.name, declared=declared)
+    return mesh
 
+
+def _read_with_trimesh(p: Path, fmt: str, expected: str, scale: float) -> Mesh:
+    """Any mesh format through ``trimesh.load(..., force="mesh", process=False)``, scaled to mm."""
     import trimesh
 
     with engine_errors(p, "mesh", hint=_READ_HINT):
@@ -115,11 +125,7 @@ def read_mesh(path: PathLike, *, units: str | None = None, format: str | None = 
                 )
             raise InputError(f"{p.name}: no triangles found (an empty or unreadable {expected})", hint=_READ_HINT)
         mesh = Mesh.from_trimesh(loaded)
-        if scale != 1.0:
-            mesh = Mesh(mesh.vertices_mm * scale, mesh.faces, mesh.vertex_colors)
-    low, high = mesh.bounds_mm()
-    check_extent_plausible(float(np.linalg.norm(high - low)), source=p.name, declared=declared)
-    return mesh
+    return Mesh(mesh.vertices_mm * scale, mesh.faces, mesh.vertex_colors) if scale != 1.0 else mesh
 
 
 def _points_only(path: Path, fmt: str) -> np.ndarray:
@@ -174,6 +180,28 @@ def _3mf_unit(path: Path) -> tuple[str, float]:
         raise InputError(f"{path.name}: unknown 3MF unit {unit!r}", hint="3MF units: " + ", ".join(_3MF_UNITS))
     name = _3MF_UNITS[unit]
     return name, mm_per_unit(name)
+
+
+def _is_exact_binary_stl(path: Path) -> bool:
+    """Is ``path`` a binary STL of exactly 84 + 50 n bytes, n being the count in its header?"""
+    with path.open("rb") as fh:
+        head = fh.read(84)
+    return len(head) == 84 and path.stat().st_size == 84 + 50 * int.from_bytes(head[80:84], "little")
+
+
+def _read_stl_binary(path: Path, scale: float) -> Mesh:
+    """A binary STL as trimesh reads it (``process=False``): 3 vertices per triangle, in file order.
+
+    Read here with numpy because importing trimesh takes longer than the reading: ~1.2 s on this
+    machine beyond SciPy (which asbuilt imports anyway), paid by every inspection against an STL
+    nominal. The result equals trimesh's (tested); the stored normals and attribute bytes are dropped,
+    as trimesh's mesh drops them too. ``path`` must pass :func:`_is_exact_binary_stl`.
+    """
+    records = np.fromfile(path, dtype=_STL_FACE, offset=84)
+    vertices = records["vertices"].reshape(-1, 3).astype(np.float64)
+    if not np.isfinite(vertices).all():
+        raise InputError(f"{path.name}: the STL has non-finite (NaN or infinite) coordinates", hint=_READ_HINT)
+    return Mesh(vertices * scale, np.arange(len(vertices), dtype=np.int64).reshape(-1, 3))
 
 
 def _check_stl(path: Path) -> None:
