@@ -27,9 +27,11 @@ that much.
 outlier removal, largest DBSCAN cluster, FPFH + RANSAC global registration, point-to-plane ICP
 with a Tukey loss against points sampled on the CAD, and ``RaycastingScene.compute_signed_distance``.
 
-**Speed.** ``asbuilt inspect`` end to end (engine imports, reading the PLY and the STEP, every stage,
-writing the run folder), in a fresh process each (peak memory), median of three, on scans of the
-NIST FTC 06 part (114k triangles at 0.01 mm chord) of 250k, 500k and 1M points (within 3 %).
+**Speed.** ``asbuilt inspect`` end to end (engine imports, reading the PLY and the nominal, every
+stage, writing the run folder), in a fresh process each (peak memory), median of three, on scans of
+the NIST FTC 06 part of 250k, 500k and 1M points (within 3 %), against its STEP (exact B-rep
+distances; 114k triangles at 0.01 mm chord) and against that tessellation written as a binary STL
+(a 114k-triangle mesh nominal: no OCCT import, reading or B-rep refinement).
 
 **Bunny.** Each real Stanford range scan registered to ``bun_zipper.ply`` by ``align_scan_to_cad``
 (scaled to mm) from its raw frame; the pose error against ``bun.conf``.
@@ -279,12 +281,14 @@ def _trial_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- speed
 
-def _speed_scan(points: int, path: Path) -> int:
-    """Write a scan of the NIST part with ``points`` points (within 3 %) to ``path``; return its size."""
-    from asbuilt.io import read_cad, write_point_cloud
+def _speed_scan(points: int, path: Path, stl_path: Path) -> int:
+    """Write a scan of the NIST part with ``points`` points (within 3 %) to ``path`` and the part's
+    tessellation (the inspection's, 0.01 mm chord) to ``stl_path``; return the scan's size."""
+    from asbuilt.io import read_cad, write_mesh, write_point_cloud
     from asbuilt.synth.scan import Bump, scan_cad
 
     mesh = read_cad(NIST_STEP, chordal_tolerance_mm=0.01).mesh
+    write_mesh(stl_path, mesh)
 
     def scan(spacing: float) -> Any:
         return scan_cad(mesh, bumps=[Bump((0.0, 0.0, 0.0), 10.0, 0.2)], noise_mm=0.01, spacing_mm=spacing,
@@ -299,11 +303,12 @@ def _speed_scan(points: int, path: Path) -> int:
     return len(result.points_mm)
 
 
-def _speed_job(scan_path: str) -> dict[str, Any]:
-    """One speed job (in its own process): ``asbuilt inspect`` on the scan, timed from the command's start.
+def _speed_job(scan_path: str, cad_path: str) -> dict[str, Any]:
+    """One speed job (in its own process): ``asbuilt inspect`` of the scan against the nominal ``cad_path``,
+    timed from the command's start.
 
     The command runs in this process (``asbuilt.cli.app.run``), so the time includes importing the engines
-    (Open3D, OCP, SciPy, Pillow), reading both files, every stage and writing the run folder, as a
+    (Open3D, SciPy, Pillow; OCP for STEP), reading both files, every stage and writing the run folder, as a
     user's run does; only the interpreter's own start (~0.05 s) is outside.
     """
     start = time.perf_counter()
@@ -311,7 +316,7 @@ def _speed_job(scan_path: str) -> dict[str, Any]:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        code = run(["-q", "inspect", scan_path, "--cad", str(NIST_STEP), "--tolerance", "0.1", "--out", str(out)])
+        code = run(["-q", "inspect", scan_path, "--cad", cad_path, "--tolerance", "0.1", "--out", str(out)])
         total = time.perf_counter() - start
         report = json.loads((out / "inspection.json").read_text())
     return {"exit_code": code, "total_s": total, "inspect_s": report["provenance"]["wall_time_s"],
@@ -322,18 +327,20 @@ def _speed_job(scan_path: str) -> dict[str, Any]:
 def _speed() -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        stl_path = Path(tmp) / "nist_ftc_06.stl"
         for target in (250_000, 500_000, 1_000_000):
             scan_path = Path(tmp) / f"scan_{target}.ply"
-            points = run_job("benchmarks.inspect_bench", ["scan", str(target), str(scan_path)])["points"]
-            runs = [run_job("benchmarks.inspect_bench", ["job", str(scan_path)]) for _ in range(SPEED_REPEATS)]
-            result = sorted(runs, key=lambda r: r["total_s"])[len(runs) // 2]  # the median run
-            result["points"] = points
-            result["total_s_runs"] = [r["total_s"] for r in runs]
-            result["s_per_mpt"] = result["total_s"] / (points / 1e6)
-            rows.append(result)
-            stages = ", ".join(f"{k} {v:.2f}" for k, v in result["timings_s"].items())
-            print(f"  {points} points: end to end {result['total_s']:.2f} s (median of {SPEED_REPEATS}; "
-                  f"stages: {stages}), peak {result['peak_rss_mb']:.0f} MB", flush=True)
+            points = run_job("benchmarks.inspect_bench", ["scan", str(target), str(scan_path), str(stl_path)])["points"]
+            for nominal, cad_path in (("STEP", NIST_STEP), ("STL", stl_path)):
+                runs = [run_job("benchmarks.inspect_bench", ["job", str(scan_path), str(cad_path)])
+                        for _ in range(SPEED_REPEATS)]
+                result = sorted(runs, key=lambda r: r["total_s"])[len(runs) // 2]  # the median run
+                result.update(nominal=nominal, points=points, total_s_runs=[r["total_s"] for r in runs],
+                              s_per_mpt=result["total_s"] / (points / 1e6))
+                rows.append(result)
+                stages = ", ".join(f"{k} {v:.2f}" for k, v in result["timings_s"].items())
+                print(f"  {points} points, {nominal}: end to end {result['total_s']:.2f} s (median of "
+                      f"{SPEED_REPEATS}; stages: {stages}), peak {result['peak_rss_mb']:.0f} MB", flush=True)
     return rows
 
 
@@ -387,9 +394,10 @@ def main(parts: list[str] | None = None) -> None:
         print_table("trials", results["trials"], columns)
         print(json.dumps(summary["trials"], indent=1))
     if "speed" in chosen:
-        print("speed: NIST FTC 06 (114k triangles), asbuilt inspect end to end, fresh process per run", flush=True)
+        print("speed: NIST FTC 06 (STEP; 114k-triangle STL), asbuilt inspect end to end, fresh process per run",
+              flush=True)
         results["speed"] = _speed()
-        print_table("speed", results["speed"], ["points", "kept", "inspect_s", "total_s", "s_per_mpt",
+        print_table("speed", results["speed"], ["nominal", "points", "kept", "inspect_s", "total_s", "s_per_mpt",
                                                 "peak_rss_mb"])
     if "bunny" in chosen and BUNNY.exists():
         print("Stanford bunny: each range scan registered to bun_zipper.ply", flush=True)
@@ -403,8 +411,8 @@ def main(parts: list[str] | None = None) -> None:
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "job":
-        print(json.dumps(_speed_job(sys.argv[2])))
+        print(json.dumps(_speed_job(sys.argv[2], sys.argv[3])))
     elif len(sys.argv) > 1 and sys.argv[1] == "scan":
-        print(json.dumps({"points": _speed_scan(int(sys.argv[2]), Path(sys.argv[3]))}))
+        print(json.dumps({"points": _speed_scan(int(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4]))}))
     else:
         main(sys.argv[1:])
