@@ -31,6 +31,12 @@ rectangle (shapely's ``oriented_envelope``), hole diameters. Holes are matched t
 by centre (within 2 mm, centres carried into the measurement's frame by the camera and the mapping
 found); slots count as holes, only round holes give diameter errors.
 
+**Uncertainty.** Each width, height and hole diameter is reported with a standard uncertainty
+(``measurement.json``); the share of errors within one and two of them is printed (for normal errors
+68 % and 95 %). The systematic edge offsets in that model (``asbuilt.profile.outline.EDGE_BIAS_PX``,
+``asbuilt.profile.dimensions.DEPARTURE_GAIN``) were fitted on the default photos; the held-out seeds
+test it.
+
 **Peer.** Plain OpenCV on the same photo with the same homography (ours, so the comparison isolates
 the outline method): ``undistort`` + ``warpPerspective`` onto the part's top plane at the photo's
 scale, the reference areas painted over, then (a) Gaussian blur + Otsu threshold or (b) Canny +
@@ -428,10 +434,11 @@ def _truth_in_measurement_frame(case: dict[str, Any], mapping: Any) -> list[dict
     return out
 
 
-def _match(truth: list[dict[str, Any]], found: list[tuple[np.ndarray, float | None]]) -> tuple[list[float], int, int]:
-    """``(diameter errors of matched round holes, holes found, false holes)``."""
+def _match(truth: list[dict[str, Any]], found: list[tuple[np.ndarray, float | None]]
+           ) -> tuple[list[float], int, int, list[int]]:
+    """``(diameter errors of matched round holes, holes found, false holes, index in found of each error)``."""
     used: set[int] = set()
-    errors, hits = [], 0
+    errors, hits, which = [], 0, []
     for hole in truth:
         best, dist = None, MATCH_MM
         for k, (c, _) in enumerate(found):
@@ -445,7 +452,8 @@ def _match(truth: list[dict[str, Any]], found: list[tuple[np.ndarray, float | No
         d = found[best][1]
         if hole["diameter"] is not None and d is not None:
             errors.append(float(d - hole["diameter"]))
-    return errors, hits, len(found) - len(used)
+            which.append(best)
+    return errors, hits, len(found) - len(used), which
 
 
 def _evaluate_case(case: dict[str, Any], image: np.ndarray) -> dict[str, Any]:
@@ -472,11 +480,15 @@ def _evaluate_case(case: dict[str, Any], image: np.ndarray) -> dict[str, Any]:
     info["objects"] = len(result.objects)
     info["width_rel"] = (obj.bbox["width_mm"] - true_w) / true_w
     info["height_rel"] = (obj.bbox["height_mm"] - true_h) / true_h
+    # errors in units of the standard uncertainty the measurement reports for them
+    info["width_z"] = (obj.bbox["width_mm"] - true_w) / obj.bbox["width_sigma_mm"]
+    info["height_z"] = (obj.bbox["height_mm"] - true_h) / obj.bbox["height_sigma_mm"]
     found = [(h.circle.center_mm if h.circle is not None else np.mean(h.outline_mm, axis=0),
               2.0 * h.circle.radius_mm if h.circle is not None else None) for h in obj.holes]
-    errors, hits, false = _match(truth_holes, found)
+    errors, hits, false, which = _match(truth_holes, found)
     info.update(hole_errors_mm=errors, holes_found=hits, false_holes=false, false_parts=len(result.objects) - 1,
-                warnings=len(result.warnings))
+                warnings=len(result.warnings),
+                hole_z=[e / obj.holes[k].circle_sigma_mm[1] for e, k in zip(errors, which, strict=True)])
     for method in ("otsu", "canny"):
         start = time.perf_counter()
         peer = opencv_peer(image, result.reference, case["truth"]["thickness"], method)
@@ -486,7 +498,7 @@ def _evaluate_case(case: dict[str, Any], image: np.ndarray) -> dict[str, Any]:
             continue
         info[f"{method}_width_rel"] = (peer["width_mm"] - true_w) / true_w
         info[f"{method}_height_rel"] = (peer["height_mm"] - true_h) / true_h
-        e, hit, fa = _match(truth_holes, [(c, d) for c, d in peer["holes"]])
+        e, hit, fa, _ = _match(truth_holes, [(c, d) for c, d in peer["holes"]])
         info.update({f"{method}_hole_errors_mm": e, f"{method}_holes_found": hit, f"{method}_false_holes": fa})
     return info
 
@@ -518,7 +530,20 @@ def _summary(rows: list[dict[str, Any]], prefix: str = "") -> dict[str, Any]:
             "false_holes": sum(r.get(f"{prefix}false_holes", 0) for r in sub),
             "false_parts": sum(r.get(f"{prefix}false_parts", 0) for r in sub),
         }
+        if not prefix:  # the peers report no uncertainty
+            dims = np.abs([r[k] for r in sub for k in ("width_z", "height_z")])
+            hole_z = np.abs([z for r in sub for z in r.get("hole_z", [])])
+            out[ref].update({
+                "width_height_within_1_sigma_pct": _share_pct(dims <= 1.0),
+                "width_height_within_2_sigma_pct": _share_pct(dims <= 2.0),
+                "hole_diameter_within_1_sigma_pct": _share_pct(hole_z <= 1.0),
+                "hole_diameter_within_2_sigma_pct": _share_pct(hole_z <= 2.0),
+            })
     return out
+
+
+def _share_pct(flags: np.ndarray) -> float | None:
+    return float(100.0 * flags.mean()) if flags.size else None
 
 
 def _accuracy(quick: bool, seed: int = SEED, renders: Path | None = None) -> list[dict[str, Any]]:
@@ -795,6 +820,12 @@ def _report(rows: list[dict[str, Any]], speed: list[dict[str, Any]], real: list[
     print_table("width/height relative error and holes (|error| medians; circle = sticker-scaled photos)", table,
                 ["method", "reference", "photos", "median_rel_%", "worst_rel_%", "hole_d_med_mm",
                  "hole_d_med_<=0.12mm/px", "holes", "false_holes", "false_parts"])
+    coverage = [{"reference": ref, **{k: summary["asbuilt"][ref][k] for k in (
+        "width_height_within_1_sigma_pct", "width_height_within_2_sigma_pct",
+        "hole_diameter_within_1_sigma_pct", "hole_diameter_within_2_sigma_pct")}} for ref in ("aruco", "circle")]
+    print_table("reported uncertainty: share of errors within 1 and 2 reported standard uncertainties (normal: 68/95)",
+                coverage, ["reference", "width_height_within_1_sigma_pct", "width_height_within_2_sigma_pct",
+                           "hole_diameter_within_1_sigma_pct", "hole_diameter_within_2_sigma_pct"])
     print_table("median |relative error| of width and height by lighting", summary["by_light"],
                 ["light", "asbuilt_photos", "asbuilt_median_rel_%", "otsu_photos", "otsu_median_rel_%"])
     print_table("seconds per photo over the accuracy set (all parts and lights; both cores, wall-clock)",

@@ -13,6 +13,7 @@ from asbuilt.calibrate.circle import circle_mapping
 from asbuilt.calibrate.markers import marker_mapping
 from asbuilt.calibrate.mat import MatLayout, mat_layout, mat_pdf, mat_svg
 from asbuilt.errors import DetectionError, InputError
+from asbuilt.profile.outline import EDGE_BIAS_PX
 from asbuilt.synth import PointLight, SensorNoise, photo_gauging_scene, render_photo
 
 
@@ -101,6 +102,9 @@ def test_circle_sticker_scale() -> None:
     assert abs(ref.mapping.mm_per_px - 20.0 / 80.5) / (20.0 / 80.5) < 1e-3
     np.testing.assert_allclose(circle.center_px, [301.3, 222.7], atol=0.02)
     assert not ref.mapping.rectified and ref.mapping.method == "circle"
+    # the scale's uncertainty holds both ends' systematic edge offset, which the ellipse's residuals do not show
+    rel = ref.mapping.uncertainty_mm_per_px / ref.mapping.mm_per_px
+    assert 2.0 * EDGE_BIAS_PX / 80.5 <= rel < 2.0 * EDGE_BIAS_PX / 80.5 + 1e-3
 
 
 def test_circle_sticker_on_a_grainy_table() -> None:

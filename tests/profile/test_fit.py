@@ -9,8 +9,9 @@ import pytest
 
 from asbuilt.errors import InvalidValueError
 from asbuilt.geometry.profile import Arc2D, Circle2D, Line2D
-from asbuilt.profile.dimensions import measure_profile
+from asbuilt.profile.dimensions import DEPARTURE_GAIN, measure_profile
 from asbuilt.profile.fit import fit_circle, fit_primitives, sample_primitives
+from asbuilt.profile.outline import EDGE_BIAS_PX
 
 
 def _rounded_rect(length: float, width: float, r: float, spacing: float) -> np.ndarray:
@@ -264,3 +265,35 @@ def test_p99_of_the_spans_is_numpys_quantile() -> None:
         for _ in range(30):
             residuals = rng.normal(size=n) * rng.uniform(1e-3, 10.0)
             assert _p99_abs(residuals) == float(np.quantile(np.abs(residuals), 0.99))
+
+
+def _rectangle_ring(rng: np.random.Generator, noise_mm: float) -> np.ndarray:
+    s = np.linspace(0, 1, 400, endpoint=False)[:, None]
+    a, b, c, d = np.array([0, 0.0]), np.array([120.0, 0]), np.array([120.0, 80]), np.array([0, 80.0])
+    return np.vstack([a + s * (b - a), b + s * (c - b), c + s * (d - c), d + s * (a - d)]) \
+        + rng.normal(0, noise_mm, (1600, 2))
+
+
+def test_uncertainty_holds_the_systematic_edge_offset(rng: np.random.Generator) -> None:
+    """Edge noise averages out along a side; a located edge's systematic offset does not. With the pixel
+    size known, each side's standard uncertainty holds EDGE_BIAS_PX of a pixel, and it grows with the
+    outline's departure from its primitives (a stretch of a side read 2 px off): the old model's
+    noise / sqrt(points) claimed ~0.001 mm where the benchmark's errors are ~0.01 mm."""
+    ring = _rectangle_ring(rng, 0.01)
+    random_only = measure_profile(ring, [])
+    clean = measure_profile(ring, [], pixel_mm=0.1)
+    assert random_only.bbox["width_sigma_mm"] < 0.002  # noise 0.01 mm over 400 points a side, both sides
+    assert clean.uncertainty["edge_offset_mm"] >= EDGE_BIAS_PX * 0.1
+    assert clean.bbox["width_sigma_mm"] >= math.sqrt(2.0) * EDGE_BIAS_PX * 0.1
+    hole = np.column_stack([60 + 5 * np.cos(np.linspace(0, 2 * np.pi, 150, endpoint=False)),
+                            40 + 5 * np.sin(np.linspace(0, 2 * np.pi, 150, endpoint=False))])
+    with_hole = measure_profile(ring, [(hole + rng.normal(0, 0.01, hole.shape), None)], pixel_mm=0.1)
+    assert with_hole.holes[0].circle_sigma_mm[1] >= 2.0 * EDGE_BIAS_PX * 0.1
+    stepped = ring.copy()
+    stepped[100:300, 1] -= 0.3  # half the bottom side 3 px outside (a shadow's edge taken for the part's)
+    off = measure_profile(stepped, [], pixel_mm=0.1)
+    departure = off.uncertainty["outline_departure_mm"]
+    assert departure > 3.0 * clean.uncertainty["outline_departure_mm"]
+    expected = 0.1 * (EDGE_BIAS_PX + DEPARTURE_GAIN * (departure / 0.1) ** 2)
+    assert off.uncertainty["edge_offset_mm"] == pytest.approx(expected, rel=0.05)
+    assert off.bbox["height_sigma_mm"] > 1.5 * clean.bbox["height_sigma_mm"]

@@ -259,6 +259,8 @@ def circle_mapping(image: np.ndarray, diameter_mm: float, *, color: str | None =
     the sticker sits on its top face). The camera's centre is put above the principal point at the
     height the scale and the focal length give (estimated from ``default_hfov_deg`` without intrinsics).
     """
+    from asbuilt.profile.outline import EDGE_BIAS_PX
+
     if not (math.isfinite(diameter_mm) and diameter_mm > 0):
         raise InputError(f"--reference circle:{diameter_mm}: the diameter must be a positive number of mm")
     ref = detect_circle_reference(image, color=color)
@@ -287,7 +289,9 @@ def circle_mapping(image: np.ndarray, diameter_mm: float, *, color: str | None =
     nadir = np.array([s * (pp[0] - centre[0]), -s * (pp[1] - centre[1])])
     camera = np.array([nadir[0], nadir[1], reference_height_mm + f * s])
     n_edge = len(ref.edge_px)
-    rel = math.hypot(2.0 * ref.residual_px / math.sqrt(n_edge / 2.0) / major, 0.0)
+    # the diameter's random part (the ellipse's residuals) and its systematic part: both ends of it carry a
+    # located edge's offset (EDGE_BIAS_PX), which the residuals do not show
+    rel = math.hypot(2.0 * ref.residual_px / math.sqrt(n_edge / 2.0), 2.0 * EDGE_BIAS_PX) / major
     if ref.covered_share > 0.0:
         notes.append(f"{100 * ref.covered_share:.0f} % of the sticker's edge is covered (by the part or another "
                      "object) and was left out of its circle; keep the sticker clear of the part")

@@ -30,6 +30,7 @@ from asbuilt.profile.fit import (
     fit_primitives,
     sample_primitives,
 )
+from asbuilt.profile.outline import EDGE_BIAS_PX
 
 __all__ = ["MeasuredHole", "MeasuredObject", "measure_profile", "noise_mm"]
 
@@ -84,6 +85,29 @@ class MeasuredObject:
 
 SNAP_DEG = 1.0  # the rectangle turns onto a long straight edge this close to one of its sides ...
 SNAP_SHARE = 0.3  # ... at least this share of the side long
+
+
+#: growth of a side's systematic offset with the outline's departure from its primitives (per px of
+#: departure, squared): a shadow band or a wall read at the wrong height along part of a side shows as
+#: departure where it starts and ends, and offsets the whole stretch; fitted with ``EDGE_BIAS_PX``
+DEPARTURE_GAIN = 0.2
+
+
+def _departure_mm(outline: np.ndarray, fitted_ring: np.ndarray) -> float:
+    """RMS distance (mm) of the outline points (N, 2) from the ring of their fitted primitives (M, 2)."""
+    import shapely
+
+    ring = shapely.LinearRing(fitted_ring)
+    return float(np.sqrt(np.mean(shapely.distance(ring, shapely.points(outline)) ** 2)))
+
+
+def _side_offset_mm(pixel_mm: float, departure_mm: float) -> float:
+    """Standard uncertainty (mm) of a whole side's systematic offset: a located edge's own
+    (:data:`~asbuilt.profile.outline.EDGE_BIAS_PX`) growing with the outline's departure from its
+    primitives (:data:`DEPARTURE_GAIN`); 0 when the pixel size is unknown (``pixel_mm`` 0)."""
+    if pixel_mm <= 0.0:
+        return 0.0
+    return pixel_mm * (EDGE_BIAS_PX + DEPARTURE_GAIN * (departure_mm / pixel_mm) ** 2)
 
 
 def _signed_area(ring: np.ndarray) -> float:
@@ -245,6 +269,7 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
             f"the outline ({len(outline)} points, {np.ptp(outline[:, 0]):.3g} x {np.ptp(outline[:, 1]):.3g} mm) "
             f"fits {len(prims)} primitives that enclose nothing")
     rel = float(scale_rel_uncertainty)
+    edge_bias = EDGE_BIAS_PX * float(pixel_mm)
     measured_holes: list[MeasuredHole] = []
     hole_rings = []
     for pts, preferred in holes:
@@ -279,8 +304,10 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
             circle = CircleFit(circle.center_mm, circle.radius_mm, full.residuals_mm, full.rms_mm)
             n = len(use)
             d = 2.0 * circle.radius_mm
-            csig = (math.hypot(circle.rms_mm * math.sqrt(2.0 / n), math.hypot(*circle.center_mm) * rel * 0.0),
-                    math.hypot(2.0 * circle.rms_mm * math.sqrt(2.0 / n), d * rel))
+            # the centre: the fit's random part (an edge offset common to the whole rim does not move it);
+            # the diameter: that, both ends' edge offset and the scale
+            csig = (circle.rms_mm * math.sqrt(2.0 / n),
+                    math.hypot(2.0 * circle.rms_mm * math.sqrt(2.0 / n), 2.0 * edge_bias, d * rel))
             hprims = [FittedPrimitive(Circle2D(circle.center_mm, circle.radius_mm), hprims[0].rms_mm,
                                       hprims[0].max_mm, hprims[0].points, hprims[0].first, hprims[0].last)]
         hole_ring = sample_primitives(hprims)
@@ -298,8 +325,10 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
     bbox = _min_rect(fitted_ring, outline, band_mm=6.0 * float(pixel_mm), edges=_edge_directions(outline, prims))
     n_edge = max(1, len(outline) // 4)
     sig_edge = sigma / math.sqrt(n_edge)
-    bbox["width_sigma_mm"] = math.hypot(math.sqrt(2.0) * sig_edge, bbox["width_mm"] * rel)
-    bbox["height_sigma_mm"] = math.hypot(math.sqrt(2.0) * sig_edge, bbox["height_mm"] * rel)
+    departure = _departure_mm(outline, fitted_ring)
+    side = math.hypot(sig_edge, _side_offset_mm(float(pixel_mm), departure))
+    bbox["width_sigma_mm"] = math.hypot(math.sqrt(2.0) * side, bbox["width_mm"] * rel)
+    bbox["height_sigma_mm"] = math.hypot(math.sqrt(2.0) * side, bbox["height_mm"] * rel)
     edges = []
     lines = [(k, p) for k, p in enumerate(prims) if isinstance(p.shape, Line2D)]
     for k, p in lines:
@@ -308,7 +337,7 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
         nxt = prims[(k + 1) % len(prims)].shape
         entry: dict[str, Any] = {"index": k, "length_mm": line.length_mm,
                                  "length_sigma_mm": math.hypot(p.rms_mm * math.sqrt(2.0 / max(p.points, 1)),
-                                                               line.length_mm * rel),
+                                                               math.sqrt(2.0) * side, line.length_mm * rel),
                                  "direction_deg": math.degrees(math.atan2(*(line.end_mm - line.start_mm)[::-1]))}
         if isinstance(nxt, Line2D):
             d1 = (line.end_mm - line.start_mm) / max(line.length_mm, 1e-12)
@@ -325,10 +354,11 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
             sa, sb = measured_holes[i].circle_sigma_mm[0], measured_holes[j].circle_sigma_mm[0]
             distances.append({"holes": [i, j], "distance_mm": dist,
                               "sigma_mm": math.hypot(math.hypot(sa, sb), dist * rel)})
-    uncertainty = {"k": 1, "edge_noise_mm": sigma, "scale_relative": rel,
+    uncertainty = {"k": 1, "edge_noise_mm": sigma, "edge_offset_mm": side, "outline_departure_mm": departure,
+                   "scale_relative": rel,
                    "width_mm": bbox["width_sigma_mm"], "height_mm": bbox["height_sigma_mm"],
-                   "area_mm2": math.hypot(perimeter * sig_edge, 2.0 * area * rel),
-                   "perimeter_mm": math.hypot(sig_edge * math.sqrt(len(prims)), perimeter * rel)}
+                   "area_mm2": math.hypot(perimeter * side, 2.0 * area * rel),
+                   "perimeter_mm": math.hypot(sig_edge * math.sqrt(len(prims)), 2.0 * math.pi * side, perimeter * rel)}
     return MeasuredObject(outline, prims, measured_holes, area, perimeter, bbox, edges, distances, uncertainty,
                           sigma, tol)
 

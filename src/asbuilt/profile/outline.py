@@ -29,12 +29,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Ring", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray", "log_chromaticity",
-           "longest_gap", "normal_profiles", "part_colour_ends_inside", "refine_outline", "refine_ring",
-           "shadow_starts_inside", "step_inside_dark_band", "subpixel_rings", "trace_regions"]
+__all__ = ["EDGE_BIAS_PX", "Ring", "edge_points_along", "edge_sigma_px", "linear_channels", "linear_gray",
+           "log_chromaticity", "longest_gap", "normal_profiles", "part_colour_ends_inside", "refine_outline",
+           "refine_ring", "shadow_starts_inside", "step_inside_dark_band", "subpixel_rings", "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 _LUMA_BGR = np.array([0.0722, 0.7152, 0.2126])  # Rec. 709 luminance weights of linear B, G, R
+#: standard uncertainty (px) of a located edge's systematic offset, the part that does not average out along
+#: the edge (the blur's asymmetry, a shadow or a wall narrower than the blur beside it, the part's texture):
+#: fitted on the measurement benchmark's default photos (seed 2026) so that the reported uncertainties of
+#: hole diameters, widths and heights cover the errors there (``benchmarks/measure_bench.py``)
+EDGE_BIAS_PX = 0.12
 
 
 def _lut() -> np.ndarray:
