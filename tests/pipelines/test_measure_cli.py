@@ -57,6 +57,9 @@ def test_dimensions_against_truth(measured) -> None:  # type: ignore[no-untyped-
     _, _, out, _, scene = measured
     m = json.loads((out / "measurement.json").read_text())
     (obj,) = m["objects"]
+    assert not any("departs from the fitted" in w for w in m["warnings"])  # a clean outline: no warning
+    # the reported standard uncertainties hold the errors within 3 of them
+    assert abs(obj["bbox"]["width_mm"] - scene.objects[0].dimensions["length_mm"]) < 3 * obj["uncertainty"]["width_mm"]
     dims = scene.objects[0].dimensions
     # 0.37 mm/px here: a quarter pixel on each edge
     assert abs(obj["bbox"]["width_mm"] - dims["length_mm"]) < 0.1
@@ -117,3 +120,25 @@ def test_bad_inputs(measured, tmp_path: Path, make: str, code: int, message: str
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_an_outline_far_from_its_primitives_is_warned_of() -> None:
+    """Every other stretch of 50 edge points read 4 px outside (a shadow's edge taken for the part's, at
+    0.05 mm/px) makes the outline depart from its lines by more than MAX_DEPARTURE_PX: the user is told;
+    a clean outline is not."""
+    from asbuilt.pipelines.measure import MAX_DEPARTURE_PX, departure_warning
+    from asbuilt.profile.dimensions import measure_profile
+
+    rng = np.random.default_rng(2)
+    s = np.linspace(0, 1, 800, endpoint=False)[:, None]
+    a, b, c, d = np.array([0, 0.0]), np.array([60.0, 0]), np.array([60.0, 40]), np.array([0, 40.0])
+    ring = np.vstack([a + s * (b - a), b + s * (c - b), c + s * (d - c), d + s * (a - d)]) \
+        + rng.normal(0, 0.005, (3200, 2))
+    assert departure_warning(measure_profile(ring, [], pixel_mm=0.05), 0.05) is None
+    outward = [np.array(v, float) for v in ((0, -1), (1, 0), (0, 1), (-1, 0))]  # of the four sides, in order
+    for start in range(0, 3200, 100):
+        ring[start:start + 50] += 0.2 * outward[start // 800]
+    warned = measure_profile(ring, [], pixel_mm=0.05)
+    assert warned.uncertainty["outline_departure_mm"] / 0.05 > MAX_DEPARTURE_PX
+    message = departure_warning(warned, 0.05)
+    assert message is not None and "shadow" in message

@@ -20,8 +20,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from asbuilt.errors import CalibrationError, InputError, InvalidValueError
 
-__all__ = ["MeasurementModel", "PhotoMeasurement", "ReferenceSpec", "measure_photos", "parse_reference",
-           "read_calibration", "write_measurement"]
+__all__ = ["MAX_DEPARTURE_PX", "MeasurementModel", "PhotoMeasurement", "ReferenceSpec", "departure_warning",
+           "measure_photos", "parse_reference", "read_calibration", "write_measurement"]
 
 SCHEMA = "asbuilt.measurement/1"
 
@@ -163,7 +163,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
                   roi: tuple[int, int, int, int] | None = None, tolerance_mm: float | None = None,
                   search_px: float | None = None, image: np.ndarray | None = None) -> PhotoMeasurement:
     """Measure every part in one photo (see the module notes). ``image`` skips reading ``path``."""
-    from asbuilt.profile.dimensions import measure_profile
+    from asbuilt.profile.dimensions import MeasuredObject, measure_profile
     from asbuilt.profile.outline import linear_channels, subpixel_rings, trace_regions
     from asbuilt.profile.rectify import hole_to_mm, outline_to_mm
     from asbuilt.segment.image import check_image_quality, segment_parts
@@ -197,7 +197,8 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
     if search_px is None:
         search_px = max(5.0, 2.5 * work_px + 3.0)
     rel = ref.mapping.uncertainty_mm_per_px / ref.mapping.mm_per_px
-    objects, rings_px = [], []
+    objects: list[MeasuredObject] = []
+    rings_px = []
     for part in parts:
         for outer, holes in trace_regions(part.mask):
             o, hs = subpixel_rings(linear, part.mask, outer, holes, search_px=search_px,
@@ -222,6 +223,9 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
             except InvalidValueError as exc:
                 warnings.append(f"a region was skipped: {exc} (a speck or a shadow's strip, not a part)")
                 continue
+            departure = departure_warning(measured, ref.mapping.mm_per_px)
+            if departure:
+                warnings.append(f"{p.name}, part {len(objects)}: {departure}")
             objects.append(measured)
             rings_px.append((o.points_px, [hr.points_px for hr in hs if len(hr.points_px) >= 12]))
     if not objects:
@@ -229,6 +233,23 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
 
         raise SegmentationError(f"{p.name}: no part outline could be located", hint="retake the photo sharper")
     return PhotoMeasurement(p, image, ref, objects, rings_px, quality.to_dict(), warnings)
+
+
+#: outline departure from its fitted primitives (RMS, px) beyond which a photo's part gets a warning: on the
+#: measurement benchmark's 176 photos (four seeds) 17 passed it, among them the three worst (0.65-1.7 % off),
+#: 8 of the 48 more than 0.1 % off, and 7 within 0.05 %
+MAX_DEPARTURE_PX = 1.5
+
+
+def departure_warning(measured: Any, mm_per_px: float) -> str | None:
+    """The warning for a part whose outline departs from its fitted lines and arcs by more than
+    ``MAX_DEPARTURE_PX`` (RMS), or None: a shadow or a wall may have been taken for the edge in places."""
+    departure_px = float(measured.uncertainty["outline_departure_mm"]) / mm_per_px
+    if not departure_px > MAX_DEPARTURE_PX:
+        return None
+    return (f"its outline departs from the fitted lines and arcs by {departure_px:.1f} px RMS: a shadow or a wall "
+            "may have been taken for its edge in places (its uncertainties are widened accordingly); if its "
+            "dimensions matter, light it evenly from above, or shade it from low lights, and measure again")
 
 
 def _object_json(k: int, obj: Any, image_name: str) -> dict[str, Any]:
