@@ -283,7 +283,7 @@ def test_uncertainty_holds_the_systematic_edge_offset(rng: np.random.Generator) 
     random_only = measure_profile(ring, [])
     clean = measure_profile(ring, [], pixel_mm=0.1)
     assert random_only.bbox["width_sigma_mm"] < 0.002  # noise 0.01 mm over 400 points a side, both sides
-    assert clean.uncertainty["edge_offset_mm"] >= EDGE_BIAS_PX * 0.1
+    assert clean.uncertainty["side_position_mm"] >= EDGE_BIAS_PX * 0.1
     assert clean.bbox["width_sigma_mm"] >= math.sqrt(2.0) * EDGE_BIAS_PX * 0.1
     hole = np.column_stack([60 + 5 * np.cos(np.linspace(0, 2 * np.pi, 150, endpoint=False)),
                             40 + 5 * np.sin(np.linspace(0, 2 * np.pi, 150, endpoint=False))])
@@ -295,5 +295,5 @@ def test_uncertainty_holds_the_systematic_edge_offset(rng: np.random.Generator) 
     departure = off.uncertainty["outline_departure_mm"]
     assert departure > 3.0 * clean.uncertainty["outline_departure_mm"]
     expected = 0.1 * (EDGE_BIAS_PX + DEPARTURE_GAIN * (departure / 0.1) ** 2)
-    assert off.uncertainty["edge_offset_mm"] == pytest.approx(expected, rel=0.05)
+    assert off.uncertainty["side_position_mm"] == pytest.approx(expected, rel=0.05)
     assert off.bbox["height_sigma_mm"] > 1.5 * clean.bbox["height_sigma_mm"]

@@ -326,6 +326,7 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
     n_edge = max(1, len(outline) // 4)
     sig_edge = sigma / math.sqrt(n_edge)
     departure = _departure_mm(outline, fitted_ring)
+    # standard uncertainty of a whole side's position: its points' noise averaged, and its systematic offset
     side = math.hypot(sig_edge, _side_offset_mm(float(pixel_mm), departure))
     bbox["width_sigma_mm"] = math.hypot(math.sqrt(2.0) * side, bbox["width_mm"] * rel)
     bbox["height_sigma_mm"] = math.hypot(math.sqrt(2.0) * side, bbox["height_mm"] * rel)
@@ -354,7 +355,7 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
             sa, sb = measured_holes[i].circle_sigma_mm[0], measured_holes[j].circle_sigma_mm[0]
             distances.append({"holes": [i, j], "distance_mm": dist,
                               "sigma_mm": math.hypot(math.hypot(sa, sb), dist * rel)})
-    uncertainty = {"k": 1, "edge_noise_mm": sigma, "edge_offset_mm": side, "outline_departure_mm": departure,
+    uncertainty = {"k": 1, "edge_noise_mm": sigma, "side_position_mm": side, "outline_departure_mm": departure,
                    "scale_relative": rel,
                    "width_mm": bbox["width_sigma_mm"], "height_mm": bbox["height_sigma_mm"],
                    "area_mm2": math.hypot(perimeter * side, 2.0 * area * rel),
