@@ -142,3 +142,33 @@ def test_grabcut_box_leaves_out_thin_rims_far_from_the_part() -> None:
     rims_only = probable.copy()
     rims_only[120:160, 150:230] = False
     assert _grabcut_box(rims_only, 10) == (0, 292, 10, 400)
+
+
+def test_table_in_a_holes_shadow_is_seen_through() -> None:
+    """GrabCut may close a small hole whose table is half in the hole's shadow: there a dark pixel's
+    log-chromaticity lies several of the lit table's spreads off it (8 here), though far from the part's.
+    Inside the part's outline such pixels open again; a band of the same colour on the outline itself
+    (a mixed edge) and the part's own pixels stay."""
+    from asbuilt.segment.image import _nearest, _seen_through
+
+    rng = np.random.default_rng(4)
+    h, w = 100, 120
+    table, part = np.array([-0.34, 0.22]), np.array([0.03, -0.01])
+    chroma = np.broadcast_to(table, (h, w, 2)).copy()
+    fg = np.zeros((h, w), np.uint8)
+    fg[20:80, 20:100] = 1  # GrabCut's part, the hole shut
+    chroma[20:80, 20:100] = part
+    yy, xx = np.mgrid[0:h, 0:w]
+    hole = (yy - 50) ** 2 + (xx - 60) ** 2 < 10**2
+    shadow_shift = np.array([0.04, -0.04])  # towards grey: the dark end of the log-chromaticity
+    chroma[hole & (xx < 60)] = table  # the lit crescent
+    chroma[hole & (xx >= 60)] = table + shadow_shift  # the hole's shadow on the table
+    edge = (fg == 1) & (xx == 20)
+    chroma[edge] = table + shadow_shift
+    chroma += rng.normal(0.0, 0.002, chroma.shape)
+    dist, dist_abs = _nearest(chroma.astype(np.float32), table[None, :], np.array([0.007]))
+    assert np.median(dist[hole & (xx >= 60)]) > 6.0  # the lit table's 3-spread test alone misses the shadow
+    opened = _seen_through(fg, chroma, dist, dist_abs)
+    assert opened[hole].mean() > 0.9
+    assert not opened[edge].any()
+    assert not opened[(fg == 1) & ~hole].any()

@@ -291,10 +291,9 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     fg = np.zeros((sh, sw), np.uint8)
     fg[y0:y1, x0:x1] = (gc_crop == cv2.GC_FGD) | (gc_crop == cv2.GC_PR_FGD)
     if by_colour:
-        # what GrabCut smoothed over but has the background's very chromaticity is the table seen through
-        # a hole (lit or in the hole's shadow): open it again
-        seen_through = cv2.morphologyEx((dist < 3.0).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-        fg[seen_through.astype(bool)] = 0
+        # what GrabCut smoothed over but has the background's chromaticity is the table seen through a hole
+        # (lit or in the hole's shadow): open it again
+        fg[_seen_through(fg, chroma, dist, dist_abs)] = 0
     fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     full = cv2.resize(fg.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) >= 0.5 if scale < 1.0 \
@@ -325,6 +324,36 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
                                 hint="use a background that contrasts with the part, or give --roi x,y,w,h")
     parts.sort(key=lambda p: -p.area_px)
     return parts
+
+
+#: a pixel inside a part's outline whose chromaticity is at least this many times closer to a background
+#: colour than to the part's is the table seen through a hole
+SEEN_THROUGH_RATIO = 0.25
+
+
+def _seen_through(fg: np.ndarray, chroma: np.ndarray, dist: np.ndarray, dist_abs: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the pixels of GrabCut's part mask ``fg`` (H, W) uint8 that are the table seen through a hole.
+
+    Those within 3 spreads of a background colour (``dist`` (H, W), :func:`_nearest`), and, at least 2 px
+    inside the part's outer outline, those ``SEEN_THROUGH_RATIO`` times closer (``dist_abs``, log-chromaticity
+    units) to a background colour than to the part's own (the median ``chroma`` (H, W, 2) of its pixels over 6
+    spreads off the background). The second test finds the table in a hole's shadow: a dark pixel's
+    log-chromaticity moves several of the lit table's spreads off it (the offset that keeps near-black ratios
+    finite weighs more), though nowhere near the part's; GrabCut, smoothing over a small hole, had left 3 of
+    4 holes shut on a held-out photo lit from the side. Opened (3 x 3) so that single noisy pixels do not count.
+    """
+    import cv2
+
+    table_like = dist < 3.0
+    sure_part = fg.astype(bool) & (dist > 6.0)
+    if sure_part.sum() >= 16:
+        d_part = np.linalg.norm(chroma - np.median(chroma[sure_part], axis=0), axis=-1)
+        outer, _ = cv2.findContours(fg.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        filled = np.zeros(fg.shape, np.uint8)
+        cv2.drawContours(filled, outer, -1, 1, thickness=cv2.FILLED)
+        interior = cv2.erode(filled, np.ones((5, 5), np.uint8)).astype(bool)
+        table_like |= interior & (d_part > 0.05) & (dist_abs < SEEN_THROUGH_RATIO * d_part)
+    return cv2.morphologyEx(table_like.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
 
 
 def _grabcut_box(probable_fg: np.ndarray, margin: int) -> tuple[int, int, int, int]:
