@@ -168,7 +168,7 @@ def test_table_in_a_holes_shadow_is_seen_through() -> None:
     chroma += rng.normal(0.0, 0.002, chroma.shape)
     dist, dist_abs = _nearest(chroma.astype(np.float32), table[None, :], np.array([0.007]))
     assert np.median(dist[hole & (xx >= 60)]) > 6.0  # the lit table's 3-spread test alone misses the shadow
-    opened = _seen_through(fg, chroma, dist, dist_abs)
+    opened = _seen_through(fg, chroma, dist, dist_abs, table[None, :])
     assert opened[hole].mean() > 0.9
     assert not opened[edge].any()
     assert not opened[(fg == 1) & ~hole].any()

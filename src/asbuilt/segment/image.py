@@ -293,7 +293,7 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     if by_colour:
         # what GrabCut smoothed over but has the background's chromaticity is the table seen through a hole
         # (lit or in the hole's shadow): open it again
-        fg[_seen_through(fg, chroma, dist, dist_abs)] = 0
+        fg[_seen_through(fg, chroma, dist, dist_abs, centres)] = 0
     fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     full = cv2.resize(fg.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) >= 0.5 if scale < 1.0 \
@@ -331,10 +331,12 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
 SEEN_THROUGH_RATIO = 0.25
 
 
-def _seen_through(fg: np.ndarray, chroma: np.ndarray, dist: np.ndarray, dist_abs: np.ndarray) -> np.ndarray:
+def _seen_through(fg: np.ndarray, chroma: np.ndarray, dist: np.ndarray, dist_abs: np.ndarray,
+                  centres: np.ndarray) -> np.ndarray:
     """(H, W) bool: the pixels of GrabCut's part mask ``fg`` (H, W) uint8 that are the table seen through a hole.
 
-    Those within 3 spreads of a background colour (``dist`` (H, W), :func:`_nearest`), and, at least 2 px
+    Those within 3 spreads of a background colour (``dist`` (H, W), :func:`_nearest` of ``centres`` (K, 2)),
+    and, at least 2 px
     inside the part's outer outline, those ``SEEN_THROUGH_RATIO`` times closer (``dist_abs``, log-chromaticity
     units) to a background colour than to the part's own (the median ``chroma`` (H, W, 2) of its pixels over 6
     spreads off the background). The second test finds the table in a hole's shadow: a dark pixel's
@@ -345,14 +347,21 @@ def _seen_through(fg: np.ndarray, chroma: np.ndarray, dist: np.ndarray, dist_abs
     import cv2
 
     table_like = dist < 3.0
-    sure_part = fg.astype(bool) & (dist > 6.0)
-    if sure_part.sum() >= 16:
-        d_part = np.linalg.norm(chroma - np.median(chroma[sure_part], axis=0), axis=-1)
+    sure_part = np.flatnonzero(fg.astype(bool) & (dist > 6.0))
+    if sure_part.size >= 16:
+        # the part's colour from a sample of its pixels (every 16th of them gives the same median to ~1e-3)
+        part_colour = np.median(chroma.reshape(-1, chroma.shape[-1])[sure_part[::16]], axis=0)
         outer, _ = cv2.findContours(fg.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         filled = np.zeros(fg.shape, np.uint8)
         cv2.drawContours(filled, outer, -1, 1, thickness=cv2.FILLED)
         interior = cv2.erode(filled, np.ones((5, 5), np.uint8)).astype(bool)
-        table_like |= interior & (d_part > 0.05) & (dist_abs < SEEN_THROUGH_RATIO * d_part)
+        # d_part <= dist_abs + (the part's distance to the farthest background colour), so the test can only
+        # pass below a third of that distance: the part's distance to the pixel is computed there only
+        farthest = float(np.linalg.norm(np.asarray(centres) - part_colour, axis=1).max())
+        rows = np.flatnonzero(interior & ~table_like & (dist_abs < farthest / 3.0))
+        d_part = np.linalg.norm(chroma.reshape(-1, chroma.shape[-1])[rows] - part_colour, axis=1)
+        hit = rows[(d_part > 0.05) & (dist_abs.reshape(-1)[rows] < SEEN_THROUGH_RATIO * d_part)]
+        table_like.reshape(-1)[hit] = True
     return cv2.morphologyEx(table_like.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
 
 
