@@ -30,8 +30,10 @@ with a Tukey loss against points sampled on the CAD, and ``RaycastingScene.compu
 **Speed.** ``asbuilt inspect`` end to end (engine imports, reading the PLY and the nominal, every
 stage, writing the run folder), in a fresh process each (peak memory), median of three, on scans of
 the NIST FTC 06 part of 250k, 500k and 1M points (within 3 %), against its STEP (exact B-rep
-distances; 114k triangles at 0.01 mm chord) and against that tessellation written as a binary STL
-(a 114k-triangle mesh nominal: no OCCT import, reading or B-rep refinement).
+distances; 114k triangles at 0.01 mm chord) read afresh (``ASBUILT_CACHE_DIR=off``) and with its
+tessellation taken from the cache a first, untimed run filled (``STEP cached``: a station inspecting
+parts against one CAD), and against that tessellation written as a binary STL (a 114k-triangle mesh
+nominal: no OCCT import, reading or B-rep refinement).
 
 **Bunny.** Each real Stanford range scan registered to ``bun_zipper.ply`` by ``align_scan_to_cad``
 (scaled to mm) from its raw frame; the pose error against ``bun.conf``.
@@ -41,6 +43,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import statistics
 import sys
 import tempfile
@@ -325,13 +328,30 @@ def _speed_job(scan_path: str, cad_path: str) -> dict[str, Any]:
 
 
 def _speed() -> list[dict[str, Any]]:
+    before = os.environ.get("ASBUILT_CACHE_DIR")
+    os.environ["ASBUILT_CACHE_DIR"] = "off"  # the jobs' own setting below; never the user's cache
+    try:
+        return _speed_rows()
+    finally:
+        if before is None:
+            os.environ.pop("ASBUILT_CACHE_DIR", None)
+        else:
+            os.environ["ASBUILT_CACHE_DIR"] = before
+
+
+def _speed_rows() -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         stl_path = Path(tmp) / "nist_ftc_06.stl"
         for target in (250_000, 500_000, 1_000_000):
             scan_path = Path(tmp) / f"scan_{target}.ply"
             points = run_job("benchmarks.inspect_bench", ["scan", str(target), str(scan_path), str(stl_path)])["points"]
-            for nominal, cad_path in (("STEP", NIST_STEP), ("STL", stl_path)):
+            cache = Path(tmp) / "tessellations"
+            for nominal, cad_path, cache_dir in (("STEP", NIST_STEP, "off"), ("STEP cached", NIST_STEP, str(cache)),
+                                                 ("STL", stl_path, "off")):
+                os.environ["ASBUILT_CACHE_DIR"] = cache_dir
+                if cache_dir != "off" and not cache.exists():  # a first run fills the cache; it is not timed
+                    run_job("benchmarks.inspect_bench", ["job", str(scan_path), str(cad_path)])
                 runs = [run_job("benchmarks.inspect_bench", ["job", str(scan_path), str(cad_path)])
                         for _ in range(SPEED_REPEATS)]
                 result = sorted(runs, key=lambda r: r["total_s"])[len(runs) // 2]  # the median run
@@ -394,7 +414,8 @@ def main(parts: list[str] | None = None) -> None:
         print_table("trials", results["trials"], columns)
         print(json.dumps(summary["trials"], indent=1))
     if "speed" in chosen:
-        print("speed: NIST FTC 06 (STEP; 114k-triangle STL), asbuilt inspect end to end, fresh process per run",
+        print("speed: NIST FTC 06 (STEP, STEP with a cached tessellation, 114k-triangle STL), asbuilt inspect end to "
+              "end, fresh process per run",
               flush=True)
         results["speed"] = _speed()
         print_table("speed", results["speed"], ["nominal", "points", "kept", "inspect_s", "total_s", "s_per_mpt",

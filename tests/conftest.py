@@ -24,3 +24,9 @@ def shared_data() -> Path:
     if not path.is_dir():
         pytest.skip(f"real captures not found at {path} (set ASBUILT_DATA to their folder)")
     return path
+
+
+@pytest.fixture(autouse=True)
+def _no_tessellation_cache(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Tests read CAD files afresh (and never write to the user's cache); the cache's own tests set a folder."""
+    monkeypatch.setenv("ASBUILT_CACHE_DIR", "off")

@@ -294,3 +294,44 @@ def test_reading_and_measuring_a_step_part_does_not_load_build123d(step_file: Pa
     assert loaded == "False"
     part = read_cad(step_file)
     assert part.faces[0].wrapped.IsSame(part.brep_faces[0]) and part.shape.volume > 0  # build123d on request
+
+
+def test_a_tessellation_is_kept_and_used_again(tmp_path: Path, step_file: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """The second read of the same file with the same settings takes the mesh from the cache, bit for bit the
+    first one's, without meshing; other tolerances or bytes get their own entry; a corrupt entry is made again."""
+    import asbuilt.io.cad as cad
+
+    monkeypatch.setenv("ASBUILT_CACHE_DIR", str(tmp_path / "cache"))
+    first = read_cad(step_file)
+    (entry,) = (tmp_path / "cache").iterdir()
+    meshing = cad._tessellate
+
+    def refuse(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("meshed again")
+
+    monkeypatch.setattr(cad, "_tessellate", refuse)
+    again = read_cad(step_file)
+    np.testing.assert_array_equal(again.mesh.vertices_mm, first.mesh.vertices_mm)
+    np.testing.assert_array_equal(again.mesh.faces, first.mesh.faces)
+    np.testing.assert_array_equal(again.face_ids, first.face_ids)
+    assert len(again.brep_faces) == len(first.brep_faces)
+    monkeypatch.setattr(cad, "_tessellate", meshing)
+    read_cad(step_file, chordal_tolerance_mm=0.05)
+    assert len(list((tmp_path / "cache").iterdir())) == 2
+    entry.write_bytes(b"not a cache file")
+    remade = read_cad(step_file)
+    np.testing.assert_array_equal(remade.mesh.faces, first.mesh.faces)
+    assert entry.stat().st_size > 1000
+
+
+def test_an_unusable_cache_folder_only_means_no_cache(tmp_path: Path, step_file: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    monkeypatch.setenv("ASBUILT_CACHE_DIR", str(blocker / "cache"))  # below a file: cannot be made
+    assert len(read_cad(step_file).mesh.faces) > 0
+    monkeypatch.setenv("ASBUILT_CACHE_DIR", "off")
+    from asbuilt.io import tessellation_cache_dir
+
+    assert tessellation_cache_dir() is None

@@ -22,7 +22,7 @@ Pillow are imported inside the functions that use them.
 """
 
 from asbuilt.io.atomic import atomic_path, atomic_write, atomic_write_bytes, atomic_write_text
-from asbuilt.io.cad import CAD_READ_FORMATS, CAD_WRITE_FORMATS, read_cad, tessellate, write_step
+from asbuilt.io.cad import CAD_READ_FORMATS, CAD_WRITE_FORMATS, read_cad, tessellate, tessellation_cache_dir, write_step
 from asbuilt.io.images import IMAGE_READ_FORMATS, IMAGE_WRITE_FORMATS, read_image, write_image
 from asbuilt.io.meshes import MESH_READ_FORMATS, MESH_WRITE_FORMATS, read_mesh, write_mesh
 from asbuilt.io.pointclouds import (
@@ -50,6 +50,7 @@ __all__ = [
     "read_mesh",
     "read_point_cloud",
     "tessellate",
+    "tessellation_cache_dir",
     "write_image",
     "write_mesh",
     "write_point_cloud",
