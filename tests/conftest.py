@@ -10,6 +10,10 @@ import pytest
 
 _DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
+# tests read CAD files afresh and never write to the user's cache (the cache's own tests set a folder); set
+# here, before any fixture of any scope runs, and inherited by the commands tests start
+os.environ["ASBUILT_CACHE_DIR"] = "off"
+
 
 @pytest.fixture
 def rng() -> np.random.Generator:
@@ -24,9 +28,3 @@ def shared_data() -> Path:
     if not path.is_dir():
         pytest.skip(f"real captures not found at {path} (set ASBUILT_DATA to their folder)")
     return path
-
-
-@pytest.fixture(autouse=True)
-def _no_tessellation_cache(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Tests read CAD files afresh (and never write to the user's cache); the cache's own tests set a folder."""
-    monkeypatch.setenv("ASBUILT_CACHE_DIR", "off")
