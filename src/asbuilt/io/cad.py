@@ -17,7 +17,9 @@ Tessellation. Each B-rep face is meshed by OCCT with an absolute linear deflecti
 sample points) and an angular deflection of ``angular_tolerance_deg``; any earlier triangulation
 stored in the shape is discarded first, so the stated tolerance is the one used. Vertices are then
 welded along face seams (positions equal within 1e-9 of the part's size), which makes the mesh of a
-closed solid watertight while every triangle keeps the index of its face (``face_ids``).
+closed solid watertight while every triangle keeps the index of its face (``face_ids``). The result is
+kept in a cache (:func:`tessellation_cache_dir`) and taken from there when the same file is read again
+with the same settings.
 
 OCCT prints its diagnostics to the console; they are silenced while it reads or writes, and its
 failures become :class:`~asbuilt.errors.InputError` naming the file. Files are checked for a STEP or
@@ -56,6 +58,8 @@ CAD_READ_FORMATS: tuple[str, ...] = ("step", "stp", "iges", "igs")
 
 CAD_WRITE_FORMATS: tuple[str, ...] = ("step", "stp")
 """Extensions :func:`write_step` writes."""
+
+_CACHE_FORMAT = 1  # the layout of a tessellation cache file (its arrays and their names)
 
 # Length unit names as OCCT reports them from STEP files (lower case) and IGES unit names.
 _UNIT_NAMES: dict[str, tuple[str, float]] = {
@@ -295,7 +299,12 @@ def tessellation_cache_dir() -> Path | None:
     value = os.environ.get("ASBUILT_CACHE_DIR")
     if value is not None:
         return None if value.strip().lower() in ("", "off", "0", "none", "false") else Path(value)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        try:
+            base = str(Path.home() / ".cache")
+        except RuntimeError:  # no home directory to be found: no cache
+            return None
     return Path(base) / "asbuilt" / "tessellations"
 
 
@@ -317,8 +326,6 @@ def _tessellation_cache(path: Path, factor: float, chordal_tolerance_mm: float,
                         _CACHE_FORMAT)).encode())
     return folder / f"{digest.hexdigest()[:40]}.npz"
 
-
-_CACHE_FORMAT = 1  # the layout of a cache file (arrays and their names)
 
 
 def _load_tessellation(cache: Path, n_faces: int) -> tuple[Mesh, np.ndarray] | None:
