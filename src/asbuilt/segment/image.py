@@ -336,13 +336,13 @@ def _seen_through(fg: np.ndarray, chroma: np.ndarray, dist: np.ndarray, dist_abs
     """(H, W) bool: the pixels of GrabCut's part mask ``fg`` (H, W) uint8 that are the table seen through a hole.
 
     Those within 3 spreads of a background colour (``dist`` (H, W), :func:`_nearest` of ``centres`` (K, 2)),
-    and, at least 2 px
-    inside the part's outer outline, those ``SEEN_THROUGH_RATIO`` times closer (``dist_abs``, log-chromaticity
-    units) to a background colour than to the part's own (the median ``chroma`` (H, W, 2) of its pixels over 6
-    spreads off the background). The second test finds the table in a hole's shadow: a dark pixel's
-    log-chromaticity moves several of the lit table's spreads off it (the offset that keeps near-black ratios
-    finite weighs more), though nowhere near the part's; GrabCut, smoothing over a small hole, had left 3 of
-    4 holes shut on a held-out photo lit from the side. Opened (3 x 3) so that single noisy pixels do not count.
+    and, at least 2 px inside the part's outer outline, those ``SEEN_THROUGH_RATIO`` times closer
+    (``dist_abs``, log-chromaticity units) to a background colour than to the part's own (the median
+    ``chroma`` (H, W, 2) of its pixels over 6 spreads off the background). The second test finds the table
+    in a hole's shadow: a dark pixel's log-chromaticity moves several of the lit table's spreads off it (the
+    offset that keeps near-black ratios finite weighs more), though nowhere near the part's; GrabCut,
+    smoothing over a small hole, had left 3 of 4 holes shut on a held-out photo lit from the side. Opened
+    (3 x 3) so that single noisy pixels do not count.
     """
     import cv2
 
