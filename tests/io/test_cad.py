@@ -335,3 +335,23 @@ def test_an_unusable_cache_folder_only_means_no_cache(tmp_path: Path, step_file:
     from asbuilt.io import tessellation_cache_dir
 
     assert tessellation_cache_dir() is None
+
+
+def test_the_cache_keeps_the_most_recently_used_entries(tmp_path: Path, step_file: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+
+    import asbuilt.io.cad as cad
+
+    folder = tmp_path / "cache"
+    monkeypatch.setenv("ASBUILT_CACHE_DIR", str(folder))
+    monkeypatch.setattr(cad, "CACHE_ENTRIES", 2)
+    read_cad(step_file)
+    (kept,) = folder.iterdir()
+    os.utime(kept, (1.0, 1.0))  # long unused ...
+    read_cad(step_file, chordal_tolerance_mm=0.05)
+    (dropped,) = set(folder.iterdir()) - {kept}
+    os.utime(dropped, (2.0, 2.0))  # used after the first (mtimes set: coarse file clocks cannot tie them)
+    read_cad(step_file)  # ... until read again: now the most recently used
+    read_cad(step_file, chordal_tolerance_mm=0.07)  # a third entry: the least recently used one goes
+    assert len(list(folder.iterdir())) == 2 and kept.exists() and not dropped.exists()

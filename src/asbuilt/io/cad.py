@@ -29,6 +29,7 @@ the roots of a file it failed to parse).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import math
@@ -60,6 +61,9 @@ CAD_WRITE_FORMATS: tuple[str, ...] = ("step", "stp")
 """Extensions :func:`write_step` writes."""
 
 _CACHE_FORMAT = 1  # the layout of a tessellation cache file (its arrays and their names)
+#: tessellations the cache keeps at most; the least recently used go first (a CAD file edited and read again,
+#: or one written afresh with a new date in its header, as the demo does, is a new entry each time)
+CACHE_ENTRIES = 32
 
 # Length unit names as OCCT reports them from STEP files (lower case) and IGES unit names.
 _UNIT_NAMES: dict[str, tuple[str, float]] = {
@@ -341,6 +345,8 @@ def _load_tessellation(cache: Path, n_faces: int) -> tuple[Mesh, np.ndarray] | N
         return None
     for text in said:  # what the meshing said when the file was first read
         warnings.warn(text, AsbuiltWarning, stacklevel=3)
+    with contextlib.suppress(OSError):
+        os.utime(cache)  # used now: the last to be pruned
     return mesh, face_ids
 
 
@@ -351,6 +357,9 @@ def _save_tessellation(cache: Path, mesh: Mesh, face_ids: np.ndarray, n_faces: i
         with atomic_path(cache) as tmp, tmp.open("wb") as handle:
             np.savez(handle, vertices=mesh.vertices_mm, faces=mesh.faces, face_ids=face_ids,
                      n_faces=np.int64(n_faces), warnings=np.array(said, dtype=str))
+        entries = sorted(cache.parent.glob("*.npz"), key=lambda f: f.stat().st_mtime, reverse=True)
+        for old in entries[CACHE_ENTRIES:]:
+            old.unlink(missing_ok=True)
     except OSError as exc:
         logger.debug("tessellation not cached at %s: %s", cache, exc)
 
