@@ -266,9 +266,9 @@ def read_cad(
         diagonal = _box_diagonal(topods)
     check_extent_plausible(diagonal, source=p.name, declared=declared)
     cache = _tessellation_cache(p, factor, chordal_tolerance_mm, angular_tolerance_deg)
-    kept = _load_tessellation(cache, len(faces)) if cache is not None else None
-    if kept is not None:
-        mesh, face_ids = kept
+    cached = _load_tessellation(cache, len(faces)) if cache is not None else None
+    if cached is not None:
+        mesh, face_ids = cached
     else:
         with engine_errors(p, "CAD model", hint=_READ_HINT), warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", AsbuiltWarning)

@@ -13,12 +13,15 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from asbuilt.errors import CalibrationError, InputError, InvalidValueError
+
+if TYPE_CHECKING:
+    from asbuilt.profile.dimensions import MeasuredObject
 
 __all__ = ["MAX_DEPARTURE_PX", "MeasurementModel", "PhotoMeasurement", "ReferenceSpec", "departure_warning",
            "measure_photos", "parse_reference", "read_calibration", "write_measurement"]
@@ -163,7 +166,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
                   roi: tuple[int, int, int, int] | None = None, tolerance_mm: float | None = None,
                   search_px: float | None = None, image: np.ndarray | None = None) -> PhotoMeasurement:
     """Measure every part in one photo (see the module notes). ``image`` skips reading ``path``."""
-    from asbuilt.profile.dimensions import MeasuredObject, measure_profile
+    from asbuilt.profile.dimensions import measure_profile
     from asbuilt.profile.outline import linear_channels, subpixel_rings, trace_regions
     from asbuilt.profile.rectify import hole_to_mm, outline_to_mm
     from asbuilt.segment.image import check_image_quality, segment_parts
@@ -241,7 +244,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
 MAX_DEPARTURE_PX = 1.5
 
 
-def departure_warning(measured: Any, mm_per_px: float) -> str | None:
+def departure_warning(measured: MeasuredObject, mm_per_px: float) -> str | None:
     """The warning for a part whose outline departs from its fitted lines and arcs by more than
     ``MAX_DEPARTURE_PX`` (RMS), or None: a shadow or a wall may have been taken for the edge in places."""
     departure_px = float(measured.uncertainty["outline_departure_mm"]) / mm_per_px
