@@ -29,7 +29,8 @@ measured once and never looked into is a fresh test.
 **Truth.** The part's exact top profile placed in the world; width and height of its minimum-area
 rectangle (shapely's ``oriented_envelope``), hole diameters. Holes are matched to the measured ones
 by centre (within 2 mm, centres carried into the measurement's frame by the camera and the mapping
-found); slots count as holes, only round holes give diameter errors.
+found); slots count as holes, only round holes give diameter errors. ``diameters`` counts the round
+holes measured as circles (a round hole whose edge fits no circle is found but given no diameter).
 
 **Uncertainty.** Each width, height and hole diameter is reported with a standard uncertainty
 (``measurement.json``); the share of errors within one and two of them is printed (for normal errors
@@ -464,7 +465,8 @@ def _evaluate_case(case: dict[str, Any], image: np.ndarray) -> dict[str, Any]:
     world_outline = case["world_from_part"].apply(
         np.column_stack([case["truth"]["outline"], np.zeros(len(case["truth"]["outline"]))]))[:, :2]
     true_w, true_h = _min_rect(world_outline)
-    info.update(true_width_mm=true_w, true_height_mm=true_h, true_holes=len(case["truth"]["holes"]))
+    info.update(true_width_mm=true_w, true_height_mm=true_h, true_holes=len(case["truth"]["holes"]),
+                true_round_holes=sum(h["diameter"] is not None for h in case["truth"]["holes"]))
     start = time.perf_counter()
     try:
         result = measure_photo(f"case_{info['index']}.png", _spec(case), intrinsics=case["camera"].intrinsics,
@@ -525,6 +527,9 @@ def _summary(rows: list[dict[str, Any]], prefix: str = "") -> dict[str, Any]:
             "hole_diameter_median_abs_error_mm": _abs_median(holes),
             "hole_diameter_median_signed_error_mm": float(statistics.median(holes)) if holes else None,
             "hole_diameter_median_abs_error_mm_at_le_0.12_mm_per_px": _abs_median(fine),
+            "hole_diameter_p90_abs_error_mm": float(np.percentile(np.abs(holes), 90)) if holes else None,
+            "round_holes_true": sum(r.get("true_round_holes", 0) for r in rows if r["reference"] == ref),
+            "round_holes_with_diameter": len(holes),
             "holes_true": sum(r["true_holes"] for r in rows if r["reference"] == ref),
             "holes_found": sum(r.get(f"{prefix}holes_found", 0) for r in sub),
             "false_holes": sum(r.get(f"{prefix}false_holes", 0) for r in sub),
@@ -815,11 +820,13 @@ def _report(rows: list[dict[str, Any]], speed: list[dict[str, Any]], real: list[
                           "median_rel_%": s["median_rel_error_pct"], "worst_rel_%": s["worst_rel_error_pct"],
                           "hole_d_med_mm": s["hole_diameter_median_abs_error_mm"],
                           "hole_d_med_<=0.12mm/px": s["hole_diameter_median_abs_error_mm_at_le_0.12_mm_per_px"],
+                          "hole_d_p90_mm": s["hole_diameter_p90_abs_error_mm"],
+                          "diameters": f"{s['round_holes_with_diameter']}/{s['round_holes_true']}",
                           "holes": f"{s['holes_found']}/{s['holes_true']}", "false_holes": s["false_holes"],
                           "false_parts": s["false_parts"]})
     print_table("width/height relative error and holes (|error| medians; circle = sticker-scaled photos)", table,
                 ["method", "reference", "photos", "median_rel_%", "worst_rel_%", "hole_d_med_mm",
-                 "hole_d_med_<=0.12mm/px", "holes", "false_holes", "false_parts"])
+                 "hole_d_med_<=0.12mm/px", "hole_d_p90_mm", "diameters", "holes", "false_holes", "false_parts"])
     coverage = [{"reference": ref, **{k: summary["asbuilt"][ref][k] for k in (
         "width_height_within_1_sigma_pct", "width_height_within_2_sigma_pct",
         "hole_diameter_within_1_sigma_pct", "hole_diameter_within_2_sigma_pct")}} for ref in ("aruco", "circle")]

@@ -9,7 +9,7 @@ import pytest
 
 from asbuilt.errors import InvalidValueError
 from asbuilt.geometry.profile import Arc2D, Circle2D, Line2D
-from asbuilt.profile.dimensions import DEPARTURE_GAIN, measure_profile
+from asbuilt.profile.dimensions import DEPARTURE_GAIN, HoleEdge, measure_profile
 from asbuilt.profile.fit import fit_circle, fit_primitives, sample_primitives
 from asbuilt.profile.outline import EDGE_BIAS_PX
 
@@ -77,7 +77,7 @@ def test_rectangle_dimensions_and_holes(rng: np.random.Generator) -> None:
     t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
     hole = np.column_stack([30 + 4 * np.cos(t), 20 + 4 * np.sin(t)]) @ R.T + [10, 5]
     hole2 = np.column_stack([90 + 6 * np.cos(t), 60 + 6 * np.sin(t)]) @ R.T + [10, 5]
-    m = measure_profile(ring + rng.normal(0, 0.003, ring.shape), [(hole, None), (hole2, None)])
+    m = measure_profile(ring + rng.normal(0, 0.003, ring.shape), [HoleEdge(hole), HoleEdge(hole2)])
     assert abs(m.bbox["width_mm"] - 120) < 0.01 and abs(m.bbox["height_mm"] - 80) < 0.01
     assert abs(m.bbox["angle_deg"] - math.degrees(angle)) < 0.02
     assert sorted(p.kind for p in m.primitives) == ["line"] * 4
@@ -249,7 +249,7 @@ def test_a_hole_that_is_a_sliver_is_left_out() -> None:
     slit = np.vstack([np.column_stack([np.full(24, 20.0), y]), np.column_stack([np.full(24, 20.4), y[::-1]])])
     angle = np.linspace(0, 2 * np.pi, 90, endpoint=False)
     hole = np.column_stack([12.0 + 3.0 * np.cos(angle), 15.0 + 3.0 * np.sin(angle)])
-    measured = measure_profile(outline, [(slit, None), (hole, None)], tolerance_mm=1.0)
+    measured = measure_profile(outline, [HoleEdge(slit), HoleEdge(hole)], tolerance_mm=1.0)
     assert len(measured.holes) == 1 and measured.holes[0].circle is not None
     assert measured.holes[0].circle.radius_mm == pytest.approx(3.0, abs=1e-3)
     assert measured.area_mm2 == pytest.approx(1200.0 - np.pi * 9.0, rel=1e-3)
@@ -287,7 +287,7 @@ def test_uncertainty_holds_the_systematic_edge_offset(rng: np.random.Generator) 
     assert clean.bbox["width_sigma_mm"] >= math.sqrt(2.0) * EDGE_BIAS_PX * 0.1
     hole = np.column_stack([60 + 5 * np.cos(np.linspace(0, 2 * np.pi, 150, endpoint=False)),
                             40 + 5 * np.sin(np.linspace(0, 2 * np.pi, 150, endpoint=False))])
-    with_hole = measure_profile(ring, [(hole + rng.normal(0, 0.01, hole.shape), None)], pixel_mm=0.1)
+    with_hole = measure_profile(ring, [HoleEdge(hole + rng.normal(0, 0.01, hole.shape))], pixel_mm=0.1)
     assert with_hole.holes[0].circle_sigma_mm[1] >= 2.0 * EDGE_BIAS_PX * 0.1
     stepped = ring.copy()
     stepped[100:300, 1] -= 0.3  # half the bottom side 3 px outside (a shadow's edge taken for the part's)
@@ -297,3 +297,59 @@ def test_uncertainty_holds_the_systematic_edge_offset(rng: np.random.Generator) 
     expected = 0.1 * (EDGE_BIAS_PX + DEPARTURE_GAIN * (departure / 0.1) ** 2)
     assert off.uncertainty["side_position_mm"] == pytest.approx(expected, rel=0.05)
     assert off.bbox["height_sigma_mm"] > 1.5 * clean.bbox["height_sigma_mm"]
+
+
+def _hole_with_a_stray_quarter(rng: np.random.Generator, *, offset_mm: float, sector_deg: float = 100.0
+                               ) -> np.ndarray:
+    """A 10 mm hole at (20, 15), 0.1 mm pixels, edge noise 0.01 mm; the points over ``sector_deg`` sit
+    ``offset_mm`` further out (a shadow's or a wall's edge taken for the rim)."""
+    angle = np.linspace(0.0, 2.0 * np.pi, 300, endpoint=False)
+    radius = np.where(np.degrees(angle) < sector_deg, 5.0 + offset_mm, 5.0) + rng.normal(0, 0.01, angle.size)
+    return np.column_stack([20.0 + radius * np.cos(angle), 15.0 + radius * np.sin(angle)])
+
+
+def test_circle_consensus_ignores_a_stray_quarter(rng: np.random.Generator) -> None:
+    """A quarter of a hole's edge 2 px off the rim pulls a trimmed least-squares circle (it starts from all
+    points) while a consensus holds the rim; where those points' other reading (``alternatives``) lies on
+    the rim, the consensus takes it."""
+    from asbuilt.profile.fit import fit_circle_consensus, fit_circle_trimmed
+
+    ring = _hole_with_a_stray_quarter(rng, offset_mm=0.2)
+    trimmed, _ = fit_circle_trimmed(ring)
+    assert abs(trimmed.radius_mm - 5.0) > 0.02
+    fit, held, chosen = fit_circle_consensus(ring, 0.04)
+    assert abs(fit.radius_mm - 5.0) < 0.003 and np.linalg.norm(fit.center_mm - [20.0, 15.0]) < 0.003
+    assert 0.68 < held.mean() < 0.76 and np.array_equal(chosen, ring)
+    on_rim = 5.0 * (ring - [20.0, 15.0]) / np.linalg.norm(ring - [20.0, 15.0], axis=1)[:, None] + [20.0, 15.0]
+    alternatives = np.where((np.linalg.norm(ring - [20.0, 15.0], axis=1) > 5.1)[:, None], on_rim, np.nan)
+    fit2, held2, chosen2 = fit_circle_consensus(ring, 0.04, alternatives=alternatives)
+    assert held2.mean() > 0.98 and abs(fit2.radius_mm - 5.0) < 0.003
+    assert np.isfinite(alternatives[held2 & ~np.all(chosen2 == ring, axis=1)]).all()
+
+
+def test_a_hole_with_a_stray_quarter_is_round_and_a_d_shaped_one_is_not(rng: np.random.Generator) -> None:
+    """A round hole whose edge is 2 px off over 100 degrees gets its circle and true diameter (the chord
+    fit splits it into arcs, and a trimmed circle holds under 80 % of it); a D-shaped hole (a flat over 90
+    degrees) and a slot do not."""
+    square = np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 30.0], [0.0, 30.0]])
+    outline = np.vstack([np.linspace(square[k], square[(k + 1) % 4], 100, endpoint=False) for k in range(4)])
+    stray = _hole_with_a_stray_quarter(rng, offset_mm=0.2)
+    angle = np.linspace(0.0, 2.0 * np.pi, 300, endpoint=False)
+    rim = np.column_stack([20.0 + 5.0 * np.cos(angle), 15.0 + 5.0 * np.sin(angle)])
+    h = 5.0 * math.cos(math.radians(45.0))  # the flat: a chord over 90 degrees
+    d_shaped = rim.copy()
+    flat = rim[:, 0] - 20.0 > h
+    d_shaped[flat, 0] = 20.0 + h
+    d_shaped += rng.normal(0, 0.01, d_shaped.shape)
+    half = np.linspace(-np.pi / 2, np.pi / 2, 120, endpoint=False)
+    straight = np.linspace(23.0, 17.0, 30, endpoint=False)
+    slot = np.vstack([np.column_stack([23.0 + 3.0 * np.cos(half), 15.0 + 3.0 * np.sin(half)]),
+                      np.column_stack([straight, np.full(30, 18.0)]),
+                      np.column_stack([17.0 - 3.0 * np.cos(half), 15.0 - 3.0 * np.sin(half)]),
+                      np.column_stack([straight[::-1], np.full(30, 12.0)])])
+    for ring, diameter in ((stray, 10.0), (d_shaped, None), (slot + rng.normal(0, 0.01, slot.shape), None)):
+        hole = measure_profile(outline, [HoleEdge(ring)], pixel_mm=0.1).holes[0]
+        if diameter is None:
+            assert hole.circle is None
+        else:
+            assert hole.circle is not None and abs(2.0 * hole.circle.radius_mm - diameter) < 0.005

@@ -120,8 +120,12 @@ def test_a_holes_points_placed_by_colour_are_left_out_on_its_near_side_only() ->
     assert 0.3 < on_top.mean() < 0.7
     flagged = np.zeros(len(pts), bool)
     flagged[::2] = True
-    mm, top = hole_to_mm(pts, into_hole, mapping, THICKNESS, flagged)
+    mm, top, other = hole_to_mm(pts, into_hole, mapping, THICKNESS, flagged)
     assert len(mm) == len(pts) - np.sum(flagged & on_top) and len(top) == len(mm)
+    # where the wall is in view the top edge is the other reading; where it is hidden there is none
+    kept = ~(flagged & on_top)
+    assert np.isnan(other[top]).all()
+    assert np.allclose(other[~top], mapping.to_plane(pts[kept][~top], THICKNESS))
     assert top.sum() == np.sum(~flagged & on_top)
     few = slice(None, None, 20)  # 20 points, 9 of them read at the top: 11 would remain
     assert len(hole_to_mm(pts[few], into_hole[few], mapping, THICKNESS, np.ones(20, bool))[0]) == 20

@@ -166,7 +166,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
                   roi: tuple[int, int, int, int] | None = None, tolerance_mm: float | None = None,
                   search_px: float | None = None, image: np.ndarray | None = None) -> PhotoMeasurement:
     """Measure every part in one photo (see the module notes). ``image`` skips reading ``path``."""
-    from asbuilt.profile.dimensions import measure_profile
+    from asbuilt.profile.dimensions import HoleEdge, measure_profile
     from asbuilt.profile.outline import linear_channels, subpixel_rings, trace_regions
     from asbuilt.profile.rectify import hole_to_mm, outline_to_mm
     from asbuilt.segment.image import check_image_quality, segment_parts
@@ -217,9 +217,8 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
                                 f"with --thickness {t:g} mm: check the thickness")
             if len(mm) < 16:
                 continue
-            hole_mm: list[tuple[np.ndarray, np.ndarray | None]] = [
-                hole_to_mm(hr.points_px, hr.normals, ref.mapping, t, hr.by_colour) for hr in hs
-                if len(hr.points_px) >= 12]
+            hole_mm = [HoleEdge(*hole_to_mm(hr.points_px, hr.normals, ref.mapping, t, hr.by_colour)) for hr in hs
+                       if len(hr.points_px) >= 12]
             try:
                 measured = measure_profile(mm, hole_mm, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
                                            pixel_mm=ref.mapping.mm_per_px)

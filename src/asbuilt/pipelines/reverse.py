@@ -136,13 +136,13 @@ def _to_part(points: np.ndarray, rotation_deg: float, offset: np.ndarray) -> np.
 def _fit_view(name: str, photo: Any, index: int, heights: tuple[np.ndarray, list[np.ndarray]] | None,
               tolerance_mm: float | None) -> tuple[Any, float, np.ndarray]:
     """``(MeasuredObject in the part frame, rotation_deg, offset_mm)`` of one view."""
-    from asbuilt.profile.dimensions import measure_profile
+    from asbuilt.profile.dimensions import HoleEdge, measure_profile
     from asbuilt.profile.fit import sample_primitives
 
     mapping = photo.reference.mapping
     rel = mapping.uncertainty_mm_per_px / mapping.mm_per_px
     outer, holes = _rings_mm(photo, index, heights)
-    in_mat = measure_profile(outer, [(h, None) for h in holes], tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
+    in_mat = measure_profile(outer, [HoleEdge(h) for h in holes], tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
                              pixel_mm=mapping.mm_per_px)
     rotation = _straighten_deg(float(in_mat.bbox["angle_deg"]))
     if abs(rotation) > _MAX_STRAIGHTEN_DEG:
@@ -153,7 +153,7 @@ def _fit_view(name: str, photo: Any, index: int, heights: tuple[np.ndarray, list
     if VIEW_AXES[name][1] == "z":  # front and side views stand on the table
         offset[1] = -lo[1]
     part = measure_profile(_to_part(outer, rotation, offset),
-                           [(_to_part(h, rotation, offset), None) for h in holes],
+                           [HoleEdge(_to_part(h, rotation, offset)) for h in holes],
                            tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel, pixel_mm=mapping.mm_per_px)
     return part, rotation, offset
 

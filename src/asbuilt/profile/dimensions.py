@@ -25,6 +25,7 @@ from asbuilt.profile.fit import (
     CircleFit,
     FittedPrimitive,
     fit_circle,
+    fit_circle_consensus,
     fit_circle_trimmed,
     fit_line,
     fit_primitives,
@@ -32,7 +33,11 @@ from asbuilt.profile.fit import (
 )
 from asbuilt.profile.outline import EDGE_BIAS_PX
 
-__all__ = ["MeasuredHole", "MeasuredObject", "measure_profile", "noise_mm"]
+__all__ = ["HoleEdge", "MeasuredHole", "MeasuredObject", "measure_profile", "noise_mm"]
+
+ROUND_MIN_SHARE = 0.6  # a hole is round when a circle holds this share of its edge points ...
+ROUND_THRESHOLD_PX = 0.4  # ... within this distance (image pixels; the located edge's noise is ~0.1 px) ...
+ROUND_MAX_WANDER_PX = 0.6  # ... and its edge, stray points included, lies this close to one circle (RMS, px)
 
 
 def noise_mm(points: np.ndarray, window: int = 9) -> float:
@@ -51,6 +56,17 @@ def noise_mm(points: np.ndarray, window: int = 9) -> float:
     normal = vecs[:, :, 0]
     res = np.einsum("nki,ni->nk", q, normal)[:, half]
     return float(1.4826 * np.median(np.abs(res)) * math.sqrt(window / (window - 2.0)))
+
+
+@dataclass(frozen=True, slots=True)
+class HoleEdge:
+    """A hole's located edge: ``points_mm (M, 2)``; ``on_top (M,) bool`` (seen directly against the
+    background, the top rim: :func:`asbuilt.profile.rectify.ring_to_mm`) or None; ``other_mm (M, 2)``:
+    each point's other possible reading (NaN where none), or None."""
+
+    points_mm: np.ndarray
+    on_top: np.ndarray | None = None
+    other_mm: np.ndarray | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,7 +244,7 @@ def _sides_on_edges(rect: np.ndarray, edge_points: np.ndarray, band_mm: float, m
     return centre + corners @ np.vstack([u, v])
 
 
-def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.ndarray | None]], *,
+def measure_profile(outline_mm: np.ndarray, holes: list[HoleEdge], *,
                     tolerance_mm: float | None = None, scale_rel_uncertainty: float = 0.0,
                     pixel_mm: float = 0.0) -> MeasuredObject:
     """Fit primitives and compute the dimensions of one part.
@@ -237,12 +253,19 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
     ----------
     outline_mm : (N, 2) float64
         Outer edge points in order.
-    holes : list of ``(points (M, 2), preferred (M,) bool or None)``
-        Each hole's edge points; ``preferred`` marks the points seen directly against the background
-        (the top rim: :func:`asbuilt.profile.rectify.ring_to_mm`), used alone for the circle when
-        they cover at least 120° of it: the bottom rim is seen beside the hole's wall, a dark band
-        about as narrow as the blur that moves its edge ~0.25 px into the hole. The top rim is at most
-        half the circle, and a small hole's points lie ~7° apart, so it rarely spans 150°.
+    holes : list of HoleEdge
+        Each hole's edge points. A hole is round when one circle fits it within the tolerance, or when a
+        consensus of its points (:func:`~asbuilt.profile.fit.fit_circle_consensus`, within
+        ``ROUND_THRESHOLD_PX``, each point at whichever of its readings fits) holds ``ROUND_MIN_SHARE``
+        of them and its edge wanders from one circle by at most ``ROUND_MAX_WANDER_PX`` RMS. Beyond that
+        the consensus may hold a shadow's ring 1-3 px inside the rim (4 of 9 such holes on the
+        benchmark's photos were 0.17-0.51 mm off), and a flat (a D-shaped hole) is that far off the
+        circle unless it is only a few pixels deep. A shadow's or
+        a wall's edge taken for the rim over a quarter of it leaves a least-squares circle off by tenths
+        of a millimetre; the consensus ignores it. The diameter is the consensus circle's, fitted to
+        its top-rim points alone (``on_top``) when they cover at least 120°: the bottom rim is seen
+        beside the hole's wall, a dark band about as narrow as the blur that moves its edge ~0.25 px
+        into the hole.
     tolerance_mm : float, optional
         Chord tolerance of the primitives; default ``max(0.05 mm, 6 x edge noise, pixel_mm / 2)``.
     scale_rel_uncertainty : float
@@ -272,10 +295,12 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
     edge_bias = EDGE_BIAS_PX * float(pixel_mm)
     measured_holes: list[MeasuredHole] = []
     hole_rings = []
-    for pts, preferred in holes:
-        ring = _ccw(np.asarray(pts, dtype=np.float64), False)
-        if preferred is not None and _signed_area(np.asarray(pts)) > 0:
-            preferred = preferred[::-1]
+    for edge in holes:
+        pts = np.asarray(edge.points_mm, dtype=np.float64)
+        flip = _signed_area(pts) > 0  # a hole's ring runs clockwise
+        ring = pts[::-1].copy() if flip else pts
+        preferred = None if edge.on_top is None else np.asarray(edge.on_top, dtype=bool)[::-1 if flip else 1]
+        other = None if edge.other_mm is None else np.asarray(edge.other_mm, dtype=np.float64)[::-1 if flip else 1]
         hole_noise = noise_mm(ring)
         hole_tol = tolerance_mm if tolerance_mm is not None else max(0.05, 6.0 * hole_noise)
         try:
@@ -285,21 +310,33 @@ def measure_profile(outline_mm: np.ndarray, holes: list[tuple[np.ndarray, np.nda
         circle = None
         csig = (math.nan, math.nan)
         single = len(hprims) == 1 and isinstance(hprims[0].shape, Circle2D)
-        if not single and len(ring) >= 12:
-            # a round hole whose edge has a few stray points (taken on a shadow's or a wall's boundary)
-            trial, inl = fit_circle_trimmed(ring)
-            if inl.mean() >= 0.8 and trial.rms_mm <= hole_tol / 3.0:
-                single = True
-                hprims = [FittedPrimitive(Circle2D(trial.center_mm, trial.radius_mm), trial.rms_mm,
-                                          float(np.abs(trial.residuals_mm).max()), len(ring), 0, len(ring) - 1)]
+        consensus = None
+        if len(ring) >= 12:
+            # without a pixel size, the consensus threshold is half the chord tolerance
+            pixel = float(pixel_mm) if pixel_mm > 0.0 else hole_tol / (2.0 * ROUND_THRESHOLD_PX)
+            threshold = ROUND_THRESHOLD_PX * pixel
+            consensus = fit_circle_consensus(ring, threshold, alternatives=other)
+            if not single:
+                # a round hole whose edge has stray points (taken on a shadow's or a wall's boundary)
+                trial, inl = fit_circle_trimmed(ring)
+                if (inl.mean() >= 0.8 and trial.rms_mm <= hole_tol / 3.0) or (
+                        trial.rms_mm <= ROUND_MAX_WANDER_PX * pixel and consensus[1].mean() >= ROUND_MIN_SHARE):
+                    single = True
+                    hprims = [FittedPrimitive(Circle2D(trial.center_mm, trial.radius_mm), trial.rms_mm,
+                                              float(np.abs(trial.residuals_mm).max()), len(ring), 0, len(ring) - 1)]
         if single:
-            use = ring
-            if preferred is not None and preferred.sum() >= 12:
-                ang = np.arctan2(*(ring[preferred] - ring.mean(axis=0)).T[::-1])
-                covered = _angular_cover(ang)
-                if covered >= math.radians(120.0):
-                    use = ring[preferred]
-            circle, _ = fit_circle_trimmed(use)
+            if consensus is None:
+                use = ring
+                circle, _ = fit_circle_trimmed(use)
+            else:
+                # the consensus's points, or of them the top rim's alone where it spans 120 degrees
+                circle, held, chosen = consensus
+                use = chosen[held]
+                if preferred is not None and (preferred & held).sum() >= 12:
+                    top = chosen[preferred & held]
+                    if _angular_cover(np.arctan2(*(top - circle.center_mm).T[::-1])) >= math.radians(120.0):
+                        use = top
+                        circle = fit_circle(use)
             full = fit_circle(ring)
             circle = CircleFit(circle.center_mm, circle.radius_mm, full.residuals_mm, full.rms_mm)
             n = len(use)

@@ -25,8 +25,8 @@ import numpy as np
 from asbuilt.errors import InvalidValueError
 from asbuilt.geometry.profile import Arc2D, Circle2D, Line2D
 
-__all__ = ["CircleFit", "FittedPrimitive", "fit_circle", "fit_circle_trimmed", "fit_line", "fit_primitives",
-           "sample_primitives"]
+__all__ = ["CircleFit", "FittedPrimitive", "fit_circle", "fit_circle_consensus", "fit_circle_trimmed", "fit_line",
+           "fit_primitives", "sample_primitives"]
 
 Primitive = Line2D | Arc2D | Circle2D
 
@@ -93,6 +93,75 @@ def fit_circle_trimmed(points: np.ndarray, *, k: float = 3.5, floor_mm: float = 
         keep = new
         fit = fit_circle(p[keep])
     return fit, keep
+
+
+def fit_circle_consensus(points: np.ndarray, threshold_mm: float, *, alternatives: np.ndarray | None = None,
+                         hypotheses: int = 300, seed: int = 0) -> tuple[CircleFit, np.ndarray, np.ndarray]:
+    """The circle that the most points lie within ``threshold_mm`` of (RANSAC over 3-point circles, then
+    least squares on its inliers, three times), each point read at whichever of its two readings is nearer.
+
+    Parameters
+    ----------
+    points : (N, 2) float64
+        Edge points (mm), N >= 3.
+    threshold_mm : float
+        Largest radial distance of an inlier.
+    alternatives : (N, 2) float64, optional
+        Each point's other possible reading (a hole's rim seen beside its wall may be its top edge or
+        its foot: :func:`asbuilt.profile.rectify.hole_to_mm`); NaN where there is none.
+    hypotheses, seed
+        Number of random 3-point circles, and the seed that draws them (the result is deterministic).
+
+    Returns
+    -------
+    fit : CircleFit
+        Least-squares circle of the inliers (residuals over them only).
+    inliers : (N,) bool
+    chosen : (N, 2) float64
+        The reading of each point nearer the circle.
+
+    A trimmed least-squares fit (:func:`fit_circle_trimmed`) starts from all points, and where a
+    shadow's or a wall's edge puts a quarter of them 1-3 px off the rim it starts off-centre and keeps
+    them; a consensus does not depend on them. Written here: OpenCV has no circle RANSAC, and
+    scikit-image's knows nothing of a point's two readings.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    alt = np.full_like(p, np.nan) if alternatives is None else np.asarray(alternatives, dtype=np.float64)
+    pool = np.vstack([p, alt[np.isfinite(alt).all(axis=1)]])
+    rng = np.random.default_rng(seed)
+    a, b, c = (pool[rng.integers(0, len(pool), hypotheses)] for _ in range(3))
+    # circumcentres of the sampled triples (collinear or repeated triples give no circle)
+    det = 2.0 * (a[:, 0] * (b[:, 1] - c[:, 1]) + b[:, 0] * (c[:, 1] - a[:, 1]) + c[:, 0] * (a[:, 1] - b[:, 1]))
+    ok = np.abs(det) > 1e-12
+    det = np.where(ok, det, 1.0)
+    a2, b2, c2 = (a**2).sum(axis=1), (b**2).sum(axis=1), (c**2).sum(axis=1)
+    centre = np.column_stack([(a2 * (b[:, 1] - c[:, 1]) + b2 * (c[:, 1] - a[:, 1]) + c2 * (a[:, 1] - b[:, 1])) / det,
+                              (a2 * (c[:, 0] - b[:, 0]) + b2 * (a[:, 0] - c[:, 0]) + c2 * (b[:, 0] - a[:, 0])) / det])
+    radius = np.linalg.norm(a - centre, axis=1)
+
+    def nearer(cen: np.ndarray, rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distances (H, N) of each point's nearer reading from H circles, and whether it is the other."""
+        d_main = np.abs(np.linalg.norm(p[None] - cen[:, None], axis=2) - rad[:, None])
+        d_alt = np.abs(np.linalg.norm(alt[None] - cen[:, None], axis=2) - rad[:, None])
+        d_alt = np.where(np.isfinite(d_alt), d_alt, np.inf)
+        return np.minimum(d_main, d_alt), d_alt < d_main
+
+    dist, _ = nearer(centre, radius)
+    best = int(np.argmax(np.where(ok, (dist <= threshold_mm).sum(axis=1), -1)))
+    if not ok[best]:
+        fit = fit_circle(p)
+        return fit, np.ones(len(p), bool), p.copy()
+    cen, rad = centre[best], radius[best]
+    for _ in range(4):
+        dist, use_alt = nearer(cen[None], np.array([rad]))
+        inliers = dist[0] <= threshold_mm
+        chosen = np.where(use_alt[0][:, None], alt, p)
+        if inliers.sum() < 3:
+            fit = fit_circle(p)
+            return fit, np.ones(len(p), bool), p.copy()
+        fit = fit_circle(chosen[inliers])
+        cen, rad = fit.center_mm, fit.radius_mm
+    return fit, inliers, chosen
 
 
 def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

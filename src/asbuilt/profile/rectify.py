@@ -49,9 +49,15 @@ def ring_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping
 
 
 def hole_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping, thickness_mm: float,
-               by_colour: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A hole's refined ring (N, 2) px with normals into the hole -> ``(points (M, 2) mm, on_top (M,) bool)``,
-    each read at its face's height (:func:`ring_to_mm`).
+               by_colour: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A hole's refined ring (N, 2) px with normals into the hole -> ``(points (M, 2) mm, on_top (M,) bool,
+    other (M, 2) mm)``, each read at its face's height (:func:`ring_to_mm`); ``other`` is the point read
+    on the top face where the wall is in view (NaN where it is hidden).
+
+    Where the wall is in view, the step found is its foot unless the wall merges with the blur or is
+    about as dark as the hole's floor, when it is the top edge (the crease): 1-3 px further out read
+    at the foot's height on the benchmark's photos, over half a hole. The circle fit
+    (:func:`~asbuilt.profile.fit.fit_circle_consensus`) takes whichever reading fits.
 
     On the near side of a hole (as seen from the camera; its wall hidden, the top edge bounds the opening)
     the points that :func:`~asbuilt.profile.outline.refine_outline` placed by the chromaticity alone
@@ -61,10 +67,14 @@ def hole_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping
     foot bounds the opening) they lay within 0.2-0.7 px and are kept.
     """
     mm, on_top = ring_to_mm(points_px, normals, mapping, thickness_mm)
+    other = np.full_like(mm, np.nan)
+    if thickness_mm > 0.0 and len(mm):
+        seen = ~on_top
+        other[seen] = mapping.to_plane(np.asarray(points_px, dtype=np.float64).reshape(-1, 2)[seen], thickness_mm)
     drop = np.asarray(by_colour, bool) & on_top
     if (~drop).sum() >= max(12, 0.5 * len(drop)):
-        return mm[~drop], on_top[~drop]
-    return mm, on_top
+        return mm[~drop], on_top[~drop], other[~drop]
+    return mm, on_top, other
 
 
 def parallax_px(points_px: np.ndarray, mapping: PlaneMapping, thickness_mm: float) -> np.ndarray:
