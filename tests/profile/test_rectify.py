@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 from shapely import MultiPoint, Polygon, points
+from shapely.geometry.polygon import orient
 
 from asbuilt.calibrate.plane import PlaneMapping
 from asbuilt.profile.rectify import outline_to_mm, parallax_px
@@ -24,7 +25,7 @@ def _outline_in_view(mapping: PlaneMapping) -> tuple[np.ndarray, np.ndarray]:
     """The block's outline in view (the hull of its top face's and its foot's images) sampled 1 px apart,
     counter-clockwise, with the outward normals of its sides: ``(points (N, 2), normals (N, 2))``."""
     hull = MultiPoint(np.vstack([SQUARE, mapping.px_from_plane(SQUARE, THICKNESS)])).convex_hull
-    ring = np.asarray(hull.exterior.coords)
+    ring = np.asarray(orient(hull, 1.0).exterior.coords)  # shapely's hull runs clockwise
     pts, nrm = [], []
     for a, b in itertools.pairwise(ring):
         n = max(2, int(np.linalg.norm(b - a)))
@@ -129,3 +130,26 @@ def test_a_holes_points_placed_by_colour_are_left_out_on_its_near_side_only() ->
     assert top.sum() == np.sum(~flagged & on_top)
     few = slice(None, None, 20)  # 20 points, 9 of them read at the top: 11 would remain
     assert len(hole_to_mm(pts[few], into_hole[few], mapping, THICKNESS, np.ones(20, bool))[0]) == 20
+
+
+def test_a_walls_crease_taken_for_its_edge_is_read_on_the_top_face() -> None:
+    """Beside a wall wider than the blur (8-12 px here) the step found may be its top edge (the crease) as
+    well as its foot: in runs of 20 points, the points on the walls in view are moved onto the crease. Those
+    are read on the top face, the others at the foot: every point lands on the block. Read at the foot's
+    height, as before, a crease lands one wall's width inside."""
+    mapping = _mapping((-40.0, -40.0))  # walls of 10 px in view on two sides
+    pts, nrm = _outline_in_view(mapping)
+    image = _photo(mapping)
+    wall = np.sum(parallax_px(pts, mapping, THICKNESS) * nrm, axis=1)
+    crease = (wall > 6.0) & ((np.arange(len(pts)) // 20) % 2 == 0)
+    assert crease.sum() > 80
+    found = pts.copy()
+    for _ in range(3):  # the crease: the top-edge point whose foot, along the normal, is the point in view
+        found[crease] = pts[crease] - np.sum(parallax_px(found[crease], mapping, THICKNESS) * nrm[crease],
+                                             axis=1)[:, None] * nrm[crease]
+    mm, on_top, kept = outline_to_mm(image, found, nrm, mapping, THICKNESS)
+    off = np.asarray(Polygon(SQUARE).exterior.distance(points(mm)))
+    assert kept[crease].mean() > 0.95 and on_top[crease[kept]].mean() > 0.9  # a corner's few are not
+    assert np.median(off[crease[kept]]) < 0.1 and np.percentile(off, 99) < 1.0
+    at_foot = mapping.to_plane(found[crease], 0.0)
+    assert np.median(np.asarray(Polygon(SQUARE).exterior.distance(points(at_foot)))) > 5.0

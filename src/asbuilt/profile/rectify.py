@@ -153,7 +153,11 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     foot where it is in view. A wall narrower than ``MAX_MERGED_WALL_PX`` merges with the blur into one
     step that may be the crease (a wall about as dark as a shadowed table hides its foot) or the foot;
     there the crease is fitted (:func:`~asbuilt.profile.edge_model.fit_crease`) and read on the top
-    face's plane, if the crease fitted is the step found or lies one wall's width inside it. The same
+    face's plane, if the crease fitted is the step found or lies one wall's width inside it. A wider
+    wall shows its crease and its foot as two steps, and either may be the one found: where it is the
+    crease (:func:`~asbuilt.profile.outline.is_crease_of_wall`, and so are most of its 8 ring neighbours)
+    it is read on the top face (held-out photo 6060/6, a 4.6 px wall: width -0.54 %, height -1.55 %
+    read at the foot; +0.00 % / -0.01 % now). The same
     pixel read at the other height also moves along the edge, by the rest of the parallax; near a corner
     that would carry it past the corner, so points whose parallax along the edge exceeds
     ``MAX_SLIDE_PX`` keep the foot reading. Where the wall is hidden, a step found on the outer edge of
@@ -180,7 +184,12 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     JPEG has no such points).
     """
     from asbuilt.profile.edge_model import fit_crease
-    from asbuilt.profile.outline import part_colour_ends_inside, shadow_starts_inside, step_inside_dark_band
+    from asbuilt.profile.outline import (
+        is_crease_of_wall,
+        part_colour_ends_inside,
+        shadow_starts_inside,
+        step_inside_dark_band,
+    )
 
     pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
     nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
@@ -195,6 +204,17 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
         agree = ok & (np.minimum(np.abs(e), np.abs(e + wall[fit])) <= 1.0)
         mm[fit[agree]] = mapping.to_plane(crease[agree], thickness_mm)
         on_top[fit[agree]] = True
+    # a wall wider than the blur: the step found is its foot or, one wall's width inside it, its crease;
+    # a crease is taken where most of the 9 points around it are creases too (a lone one is a corner's)
+    resolved = np.flatnonzero(wall > MAX_MERGED_WALL_PX)
+    crest = resolved[:0]
+    if resolved.size:
+        flagged = np.zeros(len(pts), bool)
+        flagged[resolved] = is_crease_of_wall(linear, pts[resolved], nrm[resolved], wall[resolved])
+        window = (np.arange(len(pts))[:, None] + np.arange(-4, 5)[None, :]) % len(pts)
+        crest = np.flatnonzero(flagged & (flagged[window].mean(axis=1) >= 0.5))
+        mm[crest] = mapping.to_plane(pts[crest], thickness_mm)
+        on_top[crest] = True
     # where the wall is hidden the silhouette is the top edge and all beyond it is table, lit or in the
     # part's shadow: a step found on the shadow's outer edge moves in onto the part's
     hidden = np.flatnonzero(wall <= 0.25)
@@ -221,6 +241,7 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     if fit.size:
         seen[fit[agree]] = crease[agree]
         outline[fit[agree]] = crease[agree] + wall[fit[agree], None] * nrm[fit[agree]]
+    outline[crest] = pts[crest] + wall[crest, None] * nrm[crest]
     top_ok, foot_ok = readings_possible(outline, seen, offset, foot_px=outline)
     to_top = np.flatnonzero(~read_top & top_ok & ~foot_ok)
     to_foot = np.flatnonzero(read_top & foot_ok & ~top_ok)
