@@ -36,16 +36,23 @@ def _outline_in_view(mapping: PlaneMapping) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack(pts), np.vstack(nrm)
 
 
-def _photo(mapping: PlaneMapping) -> np.ndarray:
-    """(280, 280, 3) linear photo of the block: grey top face, dark wall, bright table, blurred 1 px."""
+GREY = {"table": (0.7, 0.7, 0.7), "wall": (0.15, 0.15, 0.15), "top": (0.35, 0.35, 0.35)}
+# a blue part whose wall is lit as brightly as the grey table (linear BGR; luminance 0.5 both)
+BLUE_LIT_WALL = {"table": (0.5, 0.5, 0.5), "wall": (0.195, 0.39, 0.977), "top": (0.1, 0.2, 0.5)}
+
+
+def _photo(mapping: PlaneMapping, colours: dict[str, tuple[float, float, float]] = GREY) -> np.ndarray:
+    """(280, 280, 3) linear photo of the block (grey top face, dark wall, bright table unless ``colours``
+    say otherwise), blurred 1 px."""
     import cv2
 
     scale = 4
-    image = np.full((280 * scale, 280 * scale, 3), 0.7, np.float32)
+    image = np.zeros((280 * scale, 280 * scale, 3), np.float32)
+    image[:] = colours["table"]
     hull = MultiPoint(np.vstack([SQUARE, mapping.px_from_plane(SQUARE, THICKNESS)])).convex_hull
-    for ring, level in ((np.asarray(hull.exterior.coords), 0.15), (mapping.px_from_plane(SQUARE, THICKNESS), 0.35)):
+    for ring, name in ((np.asarray(hull.exterior.coords), "wall"), (mapping.px_from_plane(SQUARE, THICKNESS), "top")):
         corners = np.rint(((ring + 0.5) * scale - 0.5) * 16).astype(np.int32).reshape(-1, 1, 2)
-        cv2.fillPoly(image, [corners], (level, level, level), lineType=cv2.LINE_8, shift=4)
+        cv2.fillPoly(image, [corners], colours[name], lineType=cv2.LINE_8, shift=4)
     small = cv2.resize(image, (280, 280), interpolation=cv2.INTER_AREA)
     return np.asarray(cv2.GaussianBlur(small, (0, 0), 1.0), dtype=np.float32)
 
@@ -132,14 +139,17 @@ def test_a_holes_points_placed_by_colour_are_left_out_on_its_near_side_only() ->
     assert len(hole_to_mm(pts[few], into_hole[few], mapping, THICKNESS, np.ones(20, bool))[0]) == 20
 
 
-def test_a_walls_crease_taken_for_its_edge_is_read_on_the_top_face() -> None:
-    """Beside a wall wider than the blur (8-12 px here) the step found may be its top edge (the crease) as
+@pytest.mark.parametrize("colours", [GREY, BLUE_LIT_WALL], ids=["dark wall", "wall as bright as the table"])
+def test_a_walls_crease_taken_for_its_edge_is_read_on_the_top_face(colours: dict[str, tuple[float, float, float]]
+                                                                   ) -> None:
+    """Beside a wall wider than the blur (10 px here) the step found may be its top edge (the crease) as
     well as its foot: in runs of 20 points, the points on the walls in view are moved onto the crease. Those
-    are read on the top face, the others at the foot: every point lands on the block. Read at the foot's
+    are read on the top face, the others at the foot: every point lands on the block, whether the wall's
+    foot shows as a step (a dark wall) or only its colour tells the wall from the table. Read at the foot's
     height, as before, a crease lands one wall's width inside."""
     mapping = _mapping((-40.0, -40.0))  # walls of 10 px in view on two sides
     pts, nrm = _outline_in_view(mapping)
-    image = _photo(mapping)
+    image = _photo(mapping, colours)
     wall = np.sum(parallax_px(pts, mapping, THICKNESS) * nrm, axis=1)
     crease = (wall > 6.0) & ((np.arange(len(pts)) // 20) % 2 == 0)
     assert crease.sum() > 80

@@ -391,18 +391,22 @@ def step_inside_dark_band(linear: np.ndarray, points: np.ndarray, normals: np.nd
 
 
 def is_crease_of_wall(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, wall_px: np.ndarray, *,
-                      tol_px: float = 1.0, foot_share: float = 0.3, crease_share: float = 0.25) -> np.ndarray:
+                      tol_px: float = 1.0, foot_share: float = 0.3, crease_share: float = 0.25,
+                      wall_colour_share: float = 0.45, min_sin: float = 0.1) -> np.ndarray:
     """(N,) bool: the edge point (N, 2) px beside a wall in view ``wall_px`` (N,) wide along its outward
     normal is the wall's top edge (the crease), not its foot.
 
     A wall wider than the blur shows as two steps of brightness, the crease and the foot ``wall_px``
     beyond it, and either may be the step found. It is the crease where the luminance profile (inside
-    -> outside; linear light (H, W, 3) or (H, W)) rises or falls, over ±1.5 px, by at least
-    ``foot_share`` of its largest such change within ``tol_px`` of ``wall_px`` outside the point (the
-    foot), and by at most ``crease_share`` of it within ``tol_px`` of ``wall_px`` inside it (beside a
-    foot, the crease: a shadow's edge may lie beyond the foot as well). Measured on the benchmark's
-    photos: the found point's crease or foot one wall inside carried 0.4-1.0 of the largest change
-    where the point was a foot, 0.01-0.2 where it was a crease.
+    -> outside; linear light (H, W, 3) or (H, W)) changes, over ±1.5 px, by at most ``crease_share`` of
+    its largest such change within ``tol_px`` of ``wall_px`` inside the point (beside a foot, the
+    crease), and either by at least ``foot_share`` of it within ``tol_px`` of ``wall_px`` outside it (the
+    foot), or, a wall lit as brightly as the table showing no foot, the band beyond the point has the
+    part's colour: unmixed as ``a x part + b x table`` (the colours 1.5-3 px inside the crease and beyond
+    the foot), ``a / (a + b) >= wall_colour_share``, where the two colours are at least ``min_sin`` apart
+    (sine of their angle). Measured on the benchmark's photos: the change one wall inside was 0.4-1.0 of
+    the largest where the point was a foot, 0.01-0.2 where it was a crease; the band's part share
+    0.36-0.74 beside creases, 0.03-0.30 beside feet (colours 0.27 apart).
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     wall = np.asarray(wall_px, dtype=np.float64).reshape(-1)
@@ -410,16 +414,36 @@ def is_crease_of_wall(linear: np.ndarray, points: np.ndarray, normals: np.ndarra
         return np.zeros(0, bool)
     step = 0.25
     m = round(1.5 / step)
-    reach = float(wall.max()) + tol_px + 1.5 + m * step
+    reach = float(wall.max()) + tol_px + 3.0 + m * step
     offsets = np.arange(-reach, reach + step / 2, step)
-    lum = linear @ _LUMA_BGR.astype(np.float32) if linear.ndim == 3 else linear
-    prof = normal_profiles(np.asarray(lum, dtype=np.float32), pts, normals, offsets)
+    if linear.ndim == 3:
+        colour = normal_profiles(linear[..., :3], pts, normals, offsets)
+        prof = colour @ _LUMA_BGR
+    else:
+        prof = normal_profiles(np.asarray(linear, dtype=np.float32), pts, normals, offsets)
     change = np.zeros_like(prof)
     change[:, m:-m] = np.abs(prof[:, 2 * m:] - prof[:, :-2 * m])
     largest = np.maximum(change.max(axis=1), 1e-12)
-    foot = np.where(np.abs(offsets[None, :] - wall[:, None]) <= tol_px, change, 0.0).max(axis=1)
+    rel = offsets[None, :] - wall[:, None]  # (N, S): offset from the foot's place if the point is the crease
+    foot = np.where(np.abs(rel) <= tol_px, change, 0.0).max(axis=1)
     crease = np.where(np.abs(offsets[None, :] + wall[:, None]) <= tol_px, change, 0.0).max(axis=1)
-    return (foot >= foot_share * largest) & (crease <= crease_share * largest)
+    beyond = foot >= foot_share * largest
+    if linear.ndim == 3:
+        def mean_over(mask: np.ndarray) -> np.ndarray:
+            return np.einsum("ns,nsc->nc", mask, colour) / np.maximum(mask.sum(axis=1), 1)[:, None]
+
+        part = mean_over(((offsets[None, :] + wall[:, None] <= -1.5)
+                          & (offsets[None, :] + wall[:, None] >= -3.0)).astype(np.float64))
+        table = mean_over((rel >= 1.5).astype(np.float64))
+        band = mean_over(((offsets[None, :] >= 0.75) & (rel <= -0.75)).astype(np.float64))
+        pp, pt, tt = (np.sum(a * b, axis=1) for a, b in ((part, part), (part, table), (table, table)))
+        det = pp * tt - pt**2
+        sin = np.sqrt(np.maximum(det, 0.0) / np.maximum(pp * tt, 1e-30))
+        pb, tb = np.sum(part * band, axis=1), np.sum(table * band, axis=1)
+        a = (tt * pb - pt * tb) / np.maximum(det, 1e-30)
+        b = (pp * tb - pt * pb) / np.maximum(det, 1e-30)
+        beyond |= (sin >= min_sin) & (a >= wall_colour_share * np.maximum(a + b, 1e-12))
+    return (crease <= crease_share * largest) & beyond
 
 
 def shadow_starts_inside(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, *, reach_px: float = 8.0,

@@ -156,8 +156,8 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     face's plane, if the crease fitted is the step found or lies one wall's width inside it. A wider
     wall shows its crease and its foot as two steps, and either may be the one found: where it is the
     crease (:func:`~asbuilt.profile.outline.is_crease_of_wall`, and so are most of its 8 ring neighbours)
-    it is read on the top face (held-out photo 6060/6, a 4.6 px wall: width -0.54 %, height -1.55 %
-    read at the foot; +0.00 % / -0.01 % now). The same
+    it is read on the top face (held-out photos 6060/6, a 4.6 px wall, and 6060/19, a 4.2 px wall lit
+    like the table: height -1.55 % and -1.09 % read at the foot; -0.01 % and -0.005 % now). The same
     pixel read at the other height also moves along the edge, by the rest of the parallax; near a corner
     that would carry it past the corner, so points whose parallax along the edge exceeds
     ``MAX_SLIDE_PX`` keep the foot reading. Where the wall is hidden, a step found on the outer edge of
