@@ -98,7 +98,8 @@ def fit_circle_trimmed(points: np.ndarray, *, k: float = 3.5, floor_mm: float = 
 def fit_circle_consensus(points: np.ndarray, threshold_mm: float, *, alternatives: np.ndarray | None = None,
                          hypotheses: int = 300, seed: int = 0) -> tuple[CircleFit, np.ndarray, np.ndarray]:
     """The circle that the most points lie within ``threshold_mm`` of (RANSAC over 3-point circles, then
-    least squares on its inliers, three times), each point read at whichever of its two readings is nearer.
+    least squares on its inliers, four times), each point read at whichever of its two readings is nearer;
+    the least-squares circle of all points if no sampled circle holds three of them.
 
     Parameters
     ----------
@@ -110,7 +111,10 @@ def fit_circle_consensus(points: np.ndarray, threshold_mm: float, *, alternative
         Each point's other possible reading (a hole's rim seen beside its wall may be its top edge or
         its foot: :func:`asbuilt.profile.rectify.hole_to_mm`); NaN where there is none.
     hypotheses, seed
-        Number of random 3-point circles, and the seed that draws them (the result is deterministic).
+        Number of random 3-point circles, and the seed that draws them (the result is deterministic). With
+        60 % of the points on the circle 100 draws would all miss it with a chance of 3e-11, but where a
+        shadow's ring holds nearly as many points, 100 picked the ring for one hole of the benchmark's
+        (0.74 mm off) that 300 did not.
 
     Returns
     -------
@@ -127,7 +131,7 @@ def fit_circle_consensus(points: np.ndarray, threshold_mm: float, *, alternative
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     alt = np.full_like(p, np.nan) if alternatives is None else np.asarray(alternatives, dtype=np.float64)
-    pool = np.vstack([p, alt[np.isfinite(alt).all(axis=1)]])
+    pool = np.vstack([p, alt[np.isfinite(alt).all(axis=1)]])  # every reading may be drawn
     rng = np.random.default_rng(seed)
     a, b, c = (pool[rng.integers(0, len(pool), hypotheses)] for _ in range(3))
     # circumcentres of the sampled triples (collinear or repeated triples give no circle)
@@ -139,12 +143,18 @@ def fit_circle_consensus(points: np.ndarray, threshold_mm: float, *, alternative
                               (a2 * (c[:, 0] - b[:, 0]) + b2 * (a[:, 0] - c[:, 0]) + c2 * (b[:, 0] - a[:, 0])) / det])
     radius = np.linalg.norm(a - centre, axis=1)
 
+    two = np.isfinite(alt).all(axis=1)
+
     def nearer(cen: np.ndarray, rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distances (H, N) of each point's nearer reading from H circles, and whether it is the other."""
-        d_main = np.abs(np.linalg.norm(p[None] - cen[:, None], axis=2) - rad[:, None])
-        d_alt = np.abs(np.linalg.norm(alt[None] - cen[:, None], axis=2) - rad[:, None])
-        d_alt = np.where(np.isfinite(d_alt), d_alt, np.inf)
-        return np.minimum(d_main, d_alt), d_alt < d_main
+        d_main = np.abs(np.hypot(p[None, :, 0] - cen[:, None, 0], p[None, :, 1] - cen[:, None, 1]) - rad[:, None])
+        use_alt = np.zeros(d_main.shape, bool)
+        if two.any():
+            q = alt[two]
+            d_alt = np.abs(np.hypot(q[None, :, 0] - cen[:, None, 0], q[None, :, 1] - cen[:, None, 1]) - rad[:, None])
+            use_alt[:, two] = d_alt < d_main[:, two]
+            d_main[:, two] = np.minimum(d_main[:, two], d_alt)
+        return d_main, use_alt
 
     dist, _ = nearer(centre, radius)
     best = int(np.argmax(np.where(ok, (dist <= threshold_mm).sum(axis=1), -1)))
