@@ -402,11 +402,12 @@ def is_crease_of_wall(linear: np.ndarray, points: np.ndarray, normals: np.ndarra
     its largest such change within ``tol_px`` of ``wall_px`` inside the point (beside a foot, the
     crease), and either by at least ``foot_share`` of it within ``tol_px`` of ``wall_px`` outside it (the
     foot), or, a wall lit as brightly as the table showing no foot, the band beyond the point has the
-    part's colour: unmixed as ``a x part + b x table`` (the colours 1.5-3 px inside the crease and beyond
-    the foot), ``a / (a + b) >= wall_colour_share``, where the two colours are at least ``min_sin`` apart
-    (sine of their angle). Measured on the benchmark's photos: the change one wall inside was 0.4-1.0 of
-    the largest where the point was a foot, 0.01-0.2 where it was a crease; the band's part share
-    0.36-0.74 beside creases, 0.03-0.30 beside feet (colours 0.27 apart).
+    part's colour: unmixed as ``a x part + b x table`` (the part's colour taken 1.5-3 px further in than
+    one wall inside the point, the table's from 1.5 px beyond one wall outside it), ``a / (a + b) >=
+    wall_colour_share``, where the two colours are at least ``min_sin`` apart (sine of their angle).
+    Measured on the benchmark's photos: the change one wall inside was 0.4-1.0 of the largest where the
+    point was a foot, 0.01-0.2 where it was a crease; the band's part share 0.36-0.74 beside creases,
+    0.03-0.30 beside feet (colours 0.27 apart).
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     wall = np.asarray(wall_px, dtype=np.float64).reshape(-1)

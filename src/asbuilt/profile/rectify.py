@@ -55,8 +55,8 @@ def hole_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping
     on the top face where the wall is in view (NaN where it is hidden).
 
     Where the wall is in view, the step found is its foot unless the wall merges with the blur or is
-    about as dark as the hole's floor, when it is the top edge (the crease): 1-3 px further out read
-    at the foot's height on the benchmark's photos, over half a hole. The circle fit
+    about as dark as the hole's floor, when it is the top edge (the crease): read at the foot's height,
+    such points lay 1-3 px outside the rim over half of a hole (benchmark photo 2026/8). The circle fit
     (:func:`~asbuilt.profile.fit.fit_circle_consensus`) takes whichever reading fits.
 
     On the near side of a hole (as seen from the camera; its wall hidden, the top edge bounds the opening)
