@@ -353,3 +353,19 @@ def test_a_hole_with_a_stray_quarter_is_round_and_a_d_shaped_one_is_not(rng: np.
             assert hole.circle is None
         else:
             assert hole.circle is not None and abs(2.0 * hole.circle.radius_mm - diameter) < 0.005
+
+
+def test_a_hole_round_over_just_over_half_its_edge_gets_its_diameter(rng: np.random.Generator) -> None:
+    """A round hole whose edge is taken on a wall's or a shadow's boundaries, 6 px in and out, over 160
+    degrees (a camera light on a hole seen at 22 degrees: benchmark photo 5050/7) still holds 56 % of its
+    points on its rim: it is round, and its diameter is the rim's."""
+    square = np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 30.0], [0.0, 30.0]])
+    outline = np.vstack([np.linspace(square[k], square[(k + 1) % 4], 100, endpoint=False) for k in range(4)])
+    angle = np.linspace(0.0, 2.0 * np.pi, 300, endpoint=False)
+    stray = np.repeat(np.tile([-0.6, 0.6], 15), 10)  # runs of 10 points 0.6 mm (6 px) in, then out
+    radius = 5.0 + np.where(np.degrees(angle) < 160.0, stray, 0.0) + rng.normal(0, 0.01, angle.size)
+    ring = np.column_stack([20.0 + radius * np.cos(angle), 15.0 + radius * np.sin(angle)])
+    hole = measure_profile(outline, [HoleEdge(ring)], pixel_mm=0.1).holes[0]
+    assert hole.circle is not None
+    assert abs(2.0 * hole.circle.radius_mm - 10.0) < 0.01
+    assert np.linalg.norm(hole.circle.center_mm - [20.0, 15.0]) < 0.01

@@ -35,7 +35,10 @@ from asbuilt.profile.outline import EDGE_BIAS_PX
 
 __all__ = ["HoleEdge", "MeasuredHole", "MeasuredObject", "measure_profile", "noise_mm"]
 
-ROUND_MIN_SHARE = 0.6  # a hole is round when a circle holds this share of its edge points ...
+# a hole is round when a circle holds at least half its edge points (a slot's end holds under half; 0.6 left
+# a hole seen at 22 degrees under a camera light, half its edge on its wall's and shadow's boundaries,
+# without a diameter and matched to no hole: benchmark photo 5050/7) ...
+ROUND_MIN_SHARE = 0.5
 ROUND_THRESHOLD_PX = 0.4  # ... within this distance (image pixels; the located edge's noise is ~0.1 px) ...
 ROUND_MAX_WANDER_PX = 0.6  # ... and its edge, stray points included, lies this close to one circle (RMS, px)
 
