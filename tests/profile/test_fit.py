@@ -369,3 +369,28 @@ def test_a_hole_round_over_just_over_half_its_edge_gets_its_diameter(rng: np.ran
     assert hole.circle is not None
     assert abs(2.0 * hole.circle.radius_mm - 10.0) < 0.01
     assert np.linalg.norm(hole.circle.center_mm - [20.0, 15.0]) < 0.01
+
+
+def test_a_side_sits_on_its_edge_under_stray_runs_spread_into_a_shadow(rng: np.random.Generator) -> None:
+    """A 120 x 80 mm plate's bottom side carries 12 runs of 4-22 edge points located 1-12 px out, at depths
+    spread within each run (a shadow as dark as a grey part: benchmark photo 8080/1, height +2.1 %): the
+    side sits on the straight edge under them. A tab whose straight end is 2 mm (20 px) long, standing
+    1 mm out of that side, is the part's and sets it."""
+    px = 0.1
+    s = np.linspace(0, 1, 1200, endpoint=False)[:, None]
+    a, b, c, d = np.array([0, 0.0]), np.array([120.0, 0]), np.array([120.0, 80]), np.array([0, 80.0])
+    ring = np.vstack([a + s * (b - a), b + s[::3] * (c - b), c + s * (d - c), d + s[::3] * (a - d)])
+    ring += rng.normal(0, 0.01, ring.shape)
+    for start, length in zip(np.linspace(50, 1100, 12).astype(int), [4, 10, 7, 22, 8, 6] * 2, strict=True):
+        ring[start:start + length, 1] -= rng.uniform(0.1, 1.2, length)  # outwards is -y
+    from asbuilt.profile.dimensions import _min_rect
+
+    # the fitted profile follows the runs (long ones are lines of their own), as on the photo
+    r = _min_rect(ring, ring, band_mm=6 * px)
+    assert abs(r["height_mm"] - 80.0) < 0.02 and abs(r["width_mm"] - 120.0) < 0.02
+    m = measure_profile(ring, [], pixel_mm=px)
+    assert abs(m.bbox["height_mm"] - 80.0) < 0.02 and abs(m.bbox["width_mm"] - 120.0) < 0.02
+    corners = np.array([[0, 0], [50, 0], [50, -1.0], [52, -1.0], [52, 0], [120, 0], [120, 80], [0, 80.0]])
+    tab = np.vstack([p + np.linspace(0, 1, max(2, round(np.linalg.norm(q - p) / px)), endpoint=False)[:, None] * (q - p)
+                     for p, q in zip(corners, np.roll(corners, -1, axis=0), strict=True)])
+    assert abs(measure_profile(tab + rng.normal(0, 0.01, tab.shape), [], pixel_mm=px).bbox["height_mm"] - 81.0) < 0.02

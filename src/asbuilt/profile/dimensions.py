@@ -151,7 +151,9 @@ def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm
     side lies more than ``band_mm / 12`` (half a pixel at the band of 6 px that is used) beyond the
     outermost edge point. A fifth of the side is enough: the end of an L bracket's arm spans a fifth
     to a third of the rectangle's side, and left to its outermost point it was set by one located a
-    pixel out (+0.38 % on a benchmark photo).
+    pixel out (+0.38 % on a benchmark photo). Where the outermost points are strays spread up to three
+    bands out over a straight edge that holds 40 % of the side's points, the side starts from that edge
+    (:func:`_edge_under_strays`).
 
     ``edges`` are the straight edges' own directions and lengths (:func:`_edge_directions`): the
     rectangle turns onto the longest of them within ``SNAP_DEG`` of one of its sides and at least
@@ -218,6 +220,38 @@ def _snapped(rect: np.ndarray, points: np.ndarray, edges: list[tuple[np.ndarray,
     return np.asarray(corners @ np.vstack([u, v]))
 
 
+def _edge_under_strays(depth: np.ndarray, outer: float, band_mm: float, side_points: float) -> float | None:
+    """The depth (mm) of a straight edge lying under stray points, or None.
+
+    ``depth`` (M,) are the edge points' distances outwards along a side's normal, ``outer`` the side's
+    place (at the outermost point), ``side_points`` the side's length in edge-point spacings. A straight
+    edge is the level within ``3 band_mm`` of ``outer`` holding the most points within ``band_mm / 12``
+    (half a pixel), at least 40 % of the side's points. It lies under strays when it is at least
+    ``band_mm / 3`` inside ``outer`` and the points beyond it (by more than ``band_mm / 6``) are fewer
+    than a quarter of its own and hold no straight run: no level of ``band_mm / 24`` (a quarter pixel)
+    either side holds 15 points. A shadow as dark as a grey part beside it (a side light) leaves runs of
+    edge points 1-12 px out into the shadow, spread in depth (benchmark photo 8080/1: height +2.1 %,
+    its side placed 5.6 px out); a tab standing out with a straight end of 15 px or more, an arm's
+    end or an arc's apex is no such stray and keeps the side.
+    """
+    ordered = np.sort(depth[depth >= outer - 3.0 * band_mm])
+    if ordered.size < 15:
+        return None
+
+    def counts(half: float, values: np.ndarray) -> np.ndarray:
+        return np.searchsorted(values, values + half, side="right") - np.searchsorted(values, values - half)
+
+    held = counts(band_mm / 12.0, ordered)
+    best = int(np.argmax(held))
+    level = float(ordered[best])
+    if held[best] < 0.4 * side_points or level > outer - band_mm / 3.0:
+        return None
+    beyond = ordered[ordered > level + band_mm / 6.0]
+    if beyond.size >= 0.25 * held[best] or (beyond.size and counts(band_mm / 24.0, beyond).max() >= 15):
+        return None
+    return level
+
+
 def _sides_on_edges(rect: np.ndarray, edge_points: np.ndarray, band_mm: float, min_support: float) -> np.ndarray:
     """Corners (4, 2) of ``rect`` after moving each side along its outward normal (see :func:`_min_rect`)."""
     centre = rect.mean(axis=0)
@@ -226,17 +260,21 @@ def _sides_on_edges(rect: np.ndarray, edge_points: np.ndarray, band_mm: float, m
     q = (edge_points - centre) @ np.column_stack([u, v])  # (M, 2) in the rectangle's axes
     r = (rect - centre) @ np.column_stack([u, v])
     bounds = [float(r[:, 0].min()), float(r[:, 0].max()), float(r[:, 1].min()), float(r[:, 1].max())]
+    spacing = max(float(np.median(np.linalg.norm(np.diff(edge_points, axis=0), axis=1))), 1e-12)
     for k, (axis, sign) in enumerate(((0, -1.0), (0, 1.0), (1, -1.0), (1, 1.0))):
         depth = sign * q[:, axis]  # distance outwards along this side's normal
         along = q[:, 1 - axis]
         # the fitted profile's junctions may reach beyond every located edge point (short noisy lines
         # meeting far out); the part does not: no side lies beyond them by more than half a pixel
         outer = min(sign * bounds[k], float(depth.max()) + band_mm / 12.0)
+        side_len = bounds[3 - 2 * axis] - bounds[2 - 2 * axis]
+        edge_level = _edge_under_strays(depth, outer, band_mm, side_len / spacing)
+        if edge_level is not None:
+            outer = edge_level + band_mm / 12.0
         bounds[k] = sign * outer
         near = depth >= outer - band_mm
         if near.sum() < 10:
             continue
-        side_len = bounds[3 - 2 * axis] - bounds[2 - 2 * axis]
         level = float(np.median(depth[near]))
         tight = near & (np.abs(depth - level) <= band_mm / 3.0)
         if tight.sum() < 10 or np.ptp(along[tight]) < min_support * side_len:
