@@ -172,3 +172,43 @@ def test_table_in_a_holes_shadow_is_seen_through() -> None:
     assert opened[hole].mean() > 0.9
     assert not opened[edge].any()
     assert not opened[(fg == 1) & ~hole].any()
+
+
+@pytest.mark.parametrize("half_axes", [(10, 18), (13, 20)])
+def test_a_hole_too_small_for_the_working_image_is_opened(half_axes: tuple[int, int],
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """A grey plate on a brown table, 4 MP, with the table seen through a hole at a tilt: a lens 20-26 x
+    36-40 px in the hole's shadow (fresh benchmark photo 8080/20 had one). At the working image's ~0.5 MP
+    it is a few half-part-coloured pixels and was filled as a speck; looked at again at 1.5 times that
+    resolution it opens. The plate without the hole gets no hole, and the same mask as without that look."""
+    import cv2
+
+    from asbuilt.profile.outline import trace_regions
+
+    h, w = 1728, 2304
+
+    def photo(with_hole: bool) -> np.ndarray:
+        image = np.empty((h, w, 3), np.uint8)
+        image[:] = (62, 108, 150)  # brown table (BGR)
+        cv2.rectangle(image, (700, 500), (1600, 1200), (128, 124, 122), -1)  # grey plate
+        if with_hole:
+            lens = np.zeros((h, w), np.uint8)
+            cv2.ellipse(lens, (1000, 800), half_axes, 0, 0, 360, 1, -1)
+            image[lens.astype(bool)] = (22, 39, 54)  # the table, in the hole's shadow
+        noise = np.random.default_rng(0).normal(0.0, 2.0, image.shape)
+        return np.clip(cv2.GaussianBlur(image, (0, 0), 1.0) + noise, 0, 255).astype(np.uint8)
+
+    mask = segment_parts(photo(True))[0].mask
+    _, holes = max(trace_regions(mask), key=lambda r: len(r[0]))
+    assert len(holes) == 1
+    centre = holes[0].reshape(-1, 2).mean(axis=0)
+    assert np.linalg.norm(centre - [1000, 800]) < 4.0
+    import asbuilt.segment.image as image_module
+
+    monkeypatch.setattr(image_module, "RESCUE_MAX_WINDOWS", 0)
+    assert not max(trace_regions(segment_parts(photo(True))[0].mask), key=lambda r: len(r[0]))[1]  # missed
+    plain_before = segment_parts(photo(False))[0].mask
+    monkeypatch.undo()
+    plain = segment_parts(photo(False))[0].mask
+    assert not max(trace_regions(plain), key=lambda r: len(r[0]))[1]
+    assert np.array_equal(plain, plain_before)

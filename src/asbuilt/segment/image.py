@@ -11,7 +11,8 @@ reduced copy (about 0.5 MP), and only on the box around the probably-part pixels
 speed — its background model is then the part's own surroundings rather than the whole table, which
 also keeps shadowed paper seen through a hole from looking like part: the outline is located afterwards
 to a fraction of a pixel at full resolution (:mod:`asbuilt.profile.outline`), so the mask only has to be
-right to a few pixels.
+right to a few pixels. A hole whose opening is a few pixels of the reduced copy is looked for again at a
+finer resolution around them (:func:`_open_small_seen_through`).
 
 Photo quality is checked first (:func:`check_image_quality`): focus from the width of the strongest
 edges, exposure from the share of clipped and of dark pixels.
@@ -298,6 +299,9 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     full = cv2.resize(fg.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) >= 0.5 if scale < 1.0 \
         else fg.astype(bool)
+    if by_colour and scale < 1.0:
+        full = _open_small_seen_through(image, full, fg, dist, dist_abs, centres, spread, scale,
+                                        max(30, int(4e-5 * h * w)))
     if keep_inside:
         full |= _filled_inside(full, keep_inside)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(full.astype(np.uint8), connectivity=8)
@@ -363,6 +367,84 @@ def _seen_through(fg: np.ndarray, chroma: np.ndarray, dist: np.ndarray, dist_abs
         hit = rows[(d_part > 0.05) & (dist_abs.reshape(-1)[rows] < SEEN_THROUGH_RATIO * d_part)]
         table_like.reshape(-1)[hit] = True
     return cv2.morphologyEx(table_like.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
+
+
+#: the table seen through a hole too small for the working image is looked for again at this many times
+#: its resolution, in windows around the part's pixels whose colour is not surely the part's
+RESCUE_ZOOM = 1.5
+RESCUE_MAX_WINDOWS = 40
+
+
+def _open_small_seen_through(image: np.ndarray, full: np.ndarray, fg: np.ndarray, dist: np.ndarray,
+                             dist_abs: np.ndarray, centres: np.ndarray, spread: np.ndarray, scale: float,
+                             min_hole_px: int) -> np.ndarray:
+    """``full`` (H, W) bool with the holes opened that the working image (``fg`` (h, w), ``dist`` (h, w), at
+    ``scale``; ``dist_abs`` the absolute distances of :func:`_nearest`) was too coarse for.
+
+    A hole seen at a tilt shows the table through a lens-shaped opening, and in a side light that is in the
+    hole's shadow; at the working image's ~0.5 MP, blurred, a 25 x 40 px lens (a 4 mm hole at 0.1 mm/px,
+    fresh benchmark photo 8080/20) is a few pixels whose colour is half the part's, and the hole is filled
+    as a speck. Around each group of the part's working pixels whose chromaticity is not surely the part's
+    (within 6 spreads of a background colour, or half as far from one as the part's pixels are) and at
+    least 3 px inside its outline (at most ``RESCUE_MAX_WINDOWS`` groups, the largest), the photo is looked at
+    again at ``RESCUE_ZOOM`` times the working resolution with the same test (:func:`_seen_through`). A
+    region found there that is at least ``min_hole_px`` (full-resolution pixels), does not reach the part's
+    outline and at least doubles a hole already there (so that holes the working image found keep their
+    masks) is opened.
+    """
+    import cv2
+
+    from asbuilt.profile.outline import log_chromaticity
+
+    free = np.pad(fg == 0, 1, constant_values=True).astype(np.uint8)
+    _, labels = cv2.connectedComponents(free, connectivity=4)
+    exterior = (labels == labels[0, 0])[1:-1, 1:-1]
+    interior = (fg == 0) & ~exterior
+    near_outline = cv2.dilate(exterior.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+    body = fg.astype(bool) & ~near_outline
+    if not body.any():
+        return full
+    # not surely the part's colour: within 6 spreads of a background colour, or half as far from one as
+    # the part's pixels are (a background without texture has tiny spreads)
+    suspect = body & ((dist <= 6.0) | (dist_abs <= 0.5 * float(np.median(dist_abs[body]))))
+    if not suspect.any():
+        return full
+    count, _, stats, _ = cv2.connectedComponentsWithStats(
+        cv2.dilate((suspect | interior).astype(np.uint8), np.ones((3, 3), np.uint8)), connectivity=8)
+    groups = sorted(range(1, count), key=lambda k: -int(stats[k, cv2.CC_STAT_AREA]))[:RESCUE_MAX_WINDOWS]
+    zoom = min(1.0, RESCUE_ZOOM * scale)
+    h, w = full.shape
+    out = full
+    for k in groups:
+        gx, gy, gw, gh = (int(v) for v in stats[k, :4])
+        # the window in full-resolution pixels, with a margin of 4 working pixels of the part around it
+        x0, y0 = max(0, int((gx - 4) / scale)), max(0, int((gy - 4) / scale))
+        x1, y1 = min(w, int((gx + gw + 4) / scale) + 1), min(h, int((gy + gh + 4) / scale) + 1)
+        size = (max(8, round((x1 - x0) * zoom)), max(8, round((y1 - y0) * zoom)))
+        window = cv2.resize(image[y0:y1, x0:x1], size, interpolation=cv2.INTER_AREA)
+        chroma = log_chromaticity(window, blur_sigma_px=1.0)
+        if chroma is None:
+            return full
+        wdist, wdist_abs = _nearest(chroma, centres, spread)
+        part = cv2.resize(full[y0:y1, x0:x1].astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+        outside = cv2.resize(exterior[max(0, gy - 4):gy + gh + 4, max(0, gx - 4):gx + gw + 4].astype(np.uint8),
+                             size, interpolation=cv2.INTER_NEAREST).astype(bool)
+        holes = (part == 0) & ~outside
+        seen = _seen_through(part, chroma, wdist, wdist_abs, centres) & (part == 1)
+        n, found, found_stats, _ = cv2.connectedComponentsWithStats((seen | holes).astype(np.uint8), connectivity=8)
+        reach = cv2.dilate(outside.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+        touching = np.bincount(found.ravel(), weights=reach.ravel(), minlength=n)
+        existing = np.bincount(found.ravel(), weights=holes.ravel(), minlength=n)
+        area = found_stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+        new = [j for j in range(1, n) if touching[j] == 0 and area[j] / zoom**2 >= min_hole_px
+               and existing[j] < 0.5 * area[j]]
+        if new:
+            opened = cv2.resize(np.isin(found, new).astype(np.uint8), (x1 - x0, y1 - y0),
+                                interpolation=cv2.INTER_NEAREST).astype(bool)
+            if out is full:
+                out = full.copy()
+            out[y0:y1, x0:x1] &= ~opened
+    return out
 
 
 def _grabcut_box(probable_fg: np.ndarray, margin: int) -> tuple[int, int, int, int]:
