@@ -423,8 +423,8 @@ def _open_small_seen_through(image: np.ndarray, full: np.ndarray, fg: np.ndarray
         size = (max(8, round((x1 - x0) * zoom)), max(8, round((y1 - y0) * zoom)))
         window = cv2.resize(image[y0:y1, x0:x1], size, interpolation=cv2.INTER_AREA)
         chroma = log_chromaticity(window, blur_sigma_px=1.0)
-        if chroma is None:
-            return full
+        if chroma is None:  # a grey photo: never here, the caller's test needed colour
+            break
         wdist, wdist_abs = _nearest(chroma, centres, spread)
         part = cv2.resize(full[y0:y1, x0:x1].astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
         outside = cv2.resize(exterior[max(0, gy - 4):gy + gh + 4, max(0, gx - 4):gx + gw + 4].astype(np.uint8),
