@@ -163,3 +163,27 @@ def test_a_walls_crease_taken_for_its_edge_is_read_on_the_top_face(colours: dict
     assert np.median(off[crease[kept]]) < 0.1 and np.percentile(off, 99) < 1.0
     at_foot = mapping.to_plane(found[crease], 0.0)
     assert np.median(np.asarray(Polygon(SQUARE).exterior.distance(points(at_foot)))) > 5.0
+
+
+def test_a_narrow_walls_crease_is_read_on_the_top_face_with_wobbling_normals(rng: np.random.Generator) -> None:
+    """A 1.4 px wall in view whose side is seen with 7-10 px of parallax along it, its edge found on the
+    crease (the wall as bright as the table), the mask's normals off by up to 12 degrees: across those
+    normals the parallax along the side made the wall 0-3.5 px wide (and the points were read at the
+    foot, a wall's width inside: fresh benchmark photo 8080/19, height -0.33 %); across the side's own
+    direction it is 1.4 px, and the side's points land on it."""
+    mapping = _mapping((-60.0, 107.0))
+    pts, nrm = _outline_in_view(mapping)
+    bottom = np.abs(nrm[:, 1] + 1.0) < 1e-9
+    wall = np.sum(parallax_px(pts, mapping, THICKNESS) * nrm, axis=1)
+    assert np.allclose(wall[bottom], 1.43, atol=0.01)
+    found = pts.copy()
+    for _ in range(3):  # the crease: the top-edge point whose foot, along the normal, is the point in view
+        found[bottom] = pts[bottom] - np.sum(parallax_px(found[bottom], mapping, THICKNESS) * nrm[bottom],
+                                             axis=1)[:, None] * nrm[bottom]
+    turn = np.radians(rng.uniform(-12.0, 12.0, len(pts)))
+    c, s = np.cos(turn), np.sin(turn)
+    wobbly = np.column_stack([c * nrm[:, 0] - s * nrm[:, 1], s * nrm[:, 0] + c * nrm[:, 1]])
+    mm, on_top, kept = outline_to_mm(_photo(mapping, BLUE_LIT_WALL), found, wobbly, mapping, THICKNESS)
+    side = bottom[kept] & (mm[:, 0] > 160.0) & (mm[:, 0] < 240.0)  # away from the corners
+    assert side.sum() > 60 and on_top[side].mean() > 0.9  # read on the top face
+    assert abs(np.median(mm[side, 1]) - 150.0) < 0.3

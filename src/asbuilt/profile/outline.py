@@ -31,8 +31,8 @@ import numpy as np
 
 __all__ = ["EDGE_BIAS_PX", "Ring", "edge_points_along", "edge_sigma_px", "is_crease_of_wall", "linear_channels",
            "linear_gray", "log_chromaticity", "longest_gap", "normal_profiles", "part_colour_ends_inside",
-           "refine_outline", "refine_ring", "shadow_starts_inside", "step_inside_dark_band", "subpixel_rings",
-           "trace_regions"]
+           "refine_outline", "refine_ring", "ring_normals", "shadow_starts_inside", "step_inside_dark_band",
+           "subpixel_rings", "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 _LUMA_BGR = np.array([0.0722, 0.7152, 0.2126])  # Rec. 709 luminance weights of linear B, G, R
@@ -113,6 +113,26 @@ def _normals(points: np.ndarray) -> np.ndarray:
     norm[norm == 0] = 1.0
     tangent /= norm
     return np.column_stack([tangent[:, 1], -tangent[:, 0]])
+
+
+def ring_normals(points: np.ndarray, along: np.ndarray, smooth: float = 4.0, max_step_px: float = 4.0) -> np.ndarray:
+    """(N, 2) unit normals of a closed ring of located edge points (N, 2) px, ~1 px apart, turned to the side
+    of ``along`` (N, 2): from the ring smoothed over ``smooth`` points (Gaussian sigma).
+
+    The normals the edge is searched along are the mask's, and the mask is the working image's (2-3 px
+    staircase steps): they wobble by 10-15 degrees along a straight side. Located to a fraction of a
+    pixel, the points give the side's own direction, except where the ring jumps (two points more than
+    ``max_step_px`` apart within ``3 smooth`` points: a run of points found on a wall's crease beside
+    others on its foot, points left out): there ``along`` is returned.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    along = np.asarray(along, dtype=np.float64)
+    fine = _normals(_smooth_closed(pts, smooth))
+    fine *= np.where(np.sum(fine * along, axis=1) < 0.0, -1.0, 1.0)[:, None]
+    jump = (np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1) > max_step_px).astype(np.float64)
+    reach = math.ceil(3.0 * smooth)
+    near_jump = _smooth_rows(jump, reach) > 0.0 if len(pts) > 2 * reach + 1 else np.full(len(pts), jump.any())
+    return np.where(near_jump[:, None], along, fine)
 
 
 def normal_profiles(image: np.ndarray, points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:

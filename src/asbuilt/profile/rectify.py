@@ -23,7 +23,6 @@ from asbuilt.calibrate.plane import PlaneMapping
 __all__ = ["hole_to_mm", "outline_to_mm", "parallax_px", "readings_possible", "ring_to_mm"]
 
 MAX_MERGED_WALL_PX = 4.0  # walls up to this wide merge with the blur into one step: their crease is fitted
-MAX_SLIDE_PX = 6.0  # parallax along the edge (px) up to which a merged wall's crease is read on the top face
 SHADOW_REACH_PX = 4.5  # how far inside the step found the part's own edge is looked for, past a shadow band
 SHADOW_DARKER = 0.1  # a shadow band is darker than the lit table beyond it by at least this share
 SHADOW_START_REACH_PX = 8.0  # how far inside a point placed by colour a shadow's start is looked for
@@ -157,10 +156,13 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     wall shows its crease and its foot as two steps, and either may be the one found: where it is the
     crease (:func:`~asbuilt.profile.outline.is_crease_of_wall`, and so are most of its 8 ring neighbours)
     it is read on the top face (held-out photos 6060/6, a 4.6 px wall, and 6060/19, a 4.2 px wall lit
-    like the table: height -1.55 % and -1.09 % read at the foot; -0.01 % and -0.005 % now). The same
-    pixel read at the other height also moves along the edge, by the rest of the parallax; near a corner
-    that would carry it past the corner, so points whose parallax along the edge exceeds
-    ``MAX_SLIDE_PX`` keep the foot reading. Where the wall is hidden, a step found on the outer edge of
+    like the table: height -1.55 % and -1.09 % read at the foot; -0.01 % and -0.005 % now). The wall's
+    width is the parallax across the side's own direction (:func:`~asbuilt.profile.outline.ring_normals`):
+    across the mask's normals, the parallax along the side made a 1.5 px wall 0.4-3.3 px wide, and the
+    crease fitted to a wall of the wrong width was read up to a wall's width inside (points whose
+    parallax along the side exceeded 6 px were therefore read at the foot; 64 -> 53 of 512 widths and
+    heights of 8 benchmark seeds are off by more than 0.1 % without that limit and with the side's
+    direction). Where the wall is hidden, a step found on the outer edge of
     the part's shadow (a band 1-4 px wide cast by a light beside the camera or a low side light) is
     moved in onto the part's (:func:`~asbuilt.profile.outline.step_inside_dark_band`), and where that band is
     about as dark as the part, onto the place where the part's colour ends
@@ -168,8 +170,9 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     moved in onto a sharp fall of brightness inside it (:func:`~asbuilt.profile.outline.shadow_starts_inside`):
     the part's edge is not beyond the place where its own light ends.
 
-    The wall's sign comes from the outline's normals, which wobble by 10-20 degrees along a side (they
-    are the mask's); where the parallax is 20-30 px that flips the sign on walls up to ~8 px wide, and
+    The reading heights of :func:`ring_to_mm` come from the outline's normals, which wobble by 10-20
+    degrees along a side (they are the mask's); where the parallax is 20-30 px that flips the sign on walls
+    up to ~8 px wide, and
     the outline passes along the image of each vertical corner edge, whose points lie at neither height.
     So each reading is checked against the outline itself (:func:`readings_possible`): a point whose
     partner at the other height falls outside the outline is read at the other height if that one is
@@ -187,6 +190,7 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     from asbuilt.profile.outline import (
         is_crease_of_wall,
         part_colour_ends_inside,
+        ring_normals,
         shadow_starts_inside,
         step_inside_dark_band,
     )
@@ -195,9 +199,10 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
     mm, on_top = ring_to_mm(pts, nrm, mapping, thickness_mm)
     offset = parallax_px(pts, mapping, thickness_mm)
-    wall = np.sum(offset * nrm, axis=1)
-    slide = np.abs(offset[:, 0] * nrm[:, 1] - offset[:, 1] * nrm[:, 0])
-    fit = np.flatnonzero((wall > 0.25) & (wall <= MAX_MERGED_WALL_PX) & (slide <= MAX_SLIDE_PX))
+    # the wall's width from the side's own direction: the parallax, mostly along the side, leaks into the
+    # wobbling mask normals (a 1.5 px wall came out 0.4-3.3 px along one side of fresh photo 8080/19)
+    wall = np.sum(offset * ring_normals(pts, nrm), axis=1)
+    fit = np.flatnonzero((wall > 0.25) & (wall <= MAX_MERGED_WALL_PX))
     if fit.size:
         crease, ok, _ = fit_crease(linear, pts[fit], nrm[fit], wall[fit])
         e = np.sum((crease - pts[fit]) * nrm[fit], axis=1)
