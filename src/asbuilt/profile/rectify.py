@@ -160,9 +160,9 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     width is the parallax across the side's own direction (:func:`~asbuilt.profile.outline.ring_normals`):
     across the mask's normals, the parallax along the side made a 1.5 px wall 0.4-3.3 px wide, and the
     crease fitted to a wall of the wrong width was read up to a wall's width inside (points whose
-    parallax along the side exceeded 6 px were therefore read at the foot; 64 -> 53 of 512 widths and
-    heights of 8 benchmark seeds are off by more than 0.1 % without that limit and with the side's
-    direction). Where the wall is hidden, a step found on the outer edge of
+    parallax along the side exceeded 6 px were therefore read at the foot; without that limit and with the
+    side's direction, 56 instead of 64 of the 512 widths and heights of 8 benchmark seeds are off by more
+    than 0.1 %). Where the wall is hidden, a step found on the outer edge of
     the part's shadow (a band 1-4 px wide cast by a light beside the camera or a low side light) is
     moved in onto the part's (:func:`~asbuilt.profile.outline.step_inside_dark_band`), and where that band is
     about as dark as the part, onto the place where the part's colour ends
@@ -172,8 +172,8 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
 
     The reading heights of :func:`ring_to_mm` come from the outline's normals, which wobble by 10-20
     degrees along a side (they are the mask's); where the parallax is 20-30 px that flips the sign on walls
-    up to ~8 px wide, and
-    the outline passes along the image of each vertical corner edge, whose points lie at neither height.
+    up to ~8 px wide, and the outline passes along the image of each vertical corner edge, whose points lie
+    at neither height.
     So each reading is checked against the outline itself (:func:`readings_possible`): a point whose
     partner at the other height falls outside the outline is read at the other height if that one is
     possible, and left out if neither is.
