@@ -64,6 +64,28 @@ def test_crease_is_found_beside_a_wide_shadow(shadow_px: float, start: str, rng:
     assert abs(float(np.median(found[ok, 0])) - crease) < 0.1
 
 
+@pytest.mark.parametrize("shadow_px", [10.0, 13.0])
+def test_crease_is_found_beside_a_shadow_wider_than_first_tried(shadow_px: float, rng: np.random.Generator) -> None:
+    """A 1.4 px wall as dark as the shadow beyond it, 10-13 px wide (a side light at 35-55 degrees and a 3.5 mm
+    part: benchmark photo 5050/11, whose side was read at the foot, 1.7 px in, height -0.50 %). With
+    shadows tried up to 8 px wide, the 10 px one ran the crease to its range's end (refused), and the 13 px
+    one, whose outer edge lies just past the first profile, put it 0.6 px out; fitted again with shadows
+    every half pixel to 16 px, the crease is found from the step at the crease, to 0.15 px."""
+    crease, wall_px = 40.3, 1.4
+    x = np.arange(120, dtype=np.float64)[None, :, None]
+    levels = [np.array([0.35, 0.36, 0.37]), np.array([0.16, 0.16, 0.17]), np.array([0.17, 0.17, 0.17]),
+              np.array([0.64, 0.67, 0.68])]  # top face, wall, shadow, lit table
+    steps = [ndtr((x - at) / 0.95) for at in (crease, crease + wall_px, crease + wall_px + shadow_px)]
+    image = levels[0] * (1 - steps[0]) + levels[1] * (steps[0] - steps[1]) + levels[2] * (steps[1] - steps[2]) \
+        + levels[3] * steps[2]
+    image = (np.broadcast_to(image, (80, 120, 3)) + rng.normal(0, 0.003, (80, 120, 3))).astype(np.float32)
+    y = np.arange(20.0, 60.0)
+    points = np.column_stack([np.full(len(y), crease + 0.3), y])
+    found, ok, _ = fit_crease(image, points, np.tile([1.0, 0.0], (len(y), 1)), np.full(len(y), wall_px))
+    assert ok.mean() > 0.9
+    assert abs(float(np.median(found[ok, 0])) - crease) < 0.15
+
+
 def test_no_points() -> None:
     found, ok, _ = fit_crease(np.zeros((10, 10, 3), np.float32), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
     assert found.shape == (0, 2) and ok.shape == (0,)

@@ -18,8 +18,13 @@ with ``F`` the cumulative Gaussian of the photo's blur ``sigma``: the levels ``A
 least squares (three channels at once, so a foot that differs only in colour counts), ``e`` and ``s``
 by a grid search (``s`` every pixel up to 8 px: a light low beside the part casts wider shadows than the
 wall, and a shadow's outer edge left out of the model pulls the crease towards it) and ``e`` refined by
-a parabola through the residuals, ``sigma`` as the value that fits the points best. The result is
-always the crease, to be mapped at the top face's height.
+a parabola through the residuals, ``sigma`` as the value that fits the points best. Where the best
+crease lies at the end of its range or the best shadow is the widest tried, the point is fitted again
+with shadows up to 16 px (every half pixel) over a longer profile, with its own blur: a side light at
+35-55 degrees casts a shadow 10-60 px wide beside a 3-7 mm part, and a dark wall 1-1.5 px wide beside it
+is then read at the foot, 1-1.7 px inside the crease (benchmark photos 5050/11 and 8080/11: heights
+-0.50 % and -0.16 %; -0.005 % and +0.036 % now). The result is always the crease, to be mapped at the
+top face's height.
 
 No library in the stack fits such a layered edge (OpenCV refines corners and threshold crossings), so
 it is written here as batched numpy least squares.
@@ -41,6 +46,9 @@ _RIDGE = 1e-4  # relative ridge on the normal equations (a band narrower than th
 _SIGMAS = (0.6, 0.75, 0.9, 1.05, 1.25, 1.5, 1.8, 2.2)  # blur trials, px
 _START_SIGMA = 3  # the trial the search for the blur starts from (1.05 px)
 _SHADOWS = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)  # widths (px) of a shadow band beyond the foot tried
+# tried again where the first search failed or chose the widest: every half pixel up to 16 px (a 1 px grid puts
+# the crease where crease + wall + shadow meets the shadow's outer edge, up to 0.5 px off)
+_WIDE_SHADOWS = (*_SHADOWS, *(8.0 + 0.5 * k for k in range(1, 17)))
 
 
 def _window_sums(values: np.ndarray, size: int) -> np.ndarray:
@@ -72,9 +80,11 @@ def _inverse_quadratic(gram: dict[tuple[int, int], Any], rhs: list[Any], ridge: 
 
 
 def _search(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, sigma: float, grid: np.ndarray,
-            reach_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            reach_px: float, shadows: tuple[float, ...] = _SHADOWS
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Best crease per point on ``grid`` (px, relative to the point; no deeper than its wall + ``reach_px``),
-    refined by a parabola: ``(e (N,), sse (N,), inside (N,) bool: the minimum is not at the range's end)``.
+    refined by a parabola: ``(e (N,), sse (N,), inside (N,) bool: the minimum is not at the range's end,
+    widest (N,) bool: the best shadow there is the widest of ``shadows``)``.
 
     The crease grid, the samples and the shadow widths lie on one lattice of ``_STEP_PX``, so every
     blurred step is a slice of one cumulative Gaussian per point, evaluated once on that lattice. The
@@ -86,7 +96,7 @@ def _search(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, sigma: float,
     from scipy.special import ndtr
 
     n, size = len(profiles), len(x)
-    lags = [round(s / _STEP_PX) for s in _SHADOWS]
+    lags = [round(s / _STEP_PX) for s in shadows]
     top = max(lags)
     first = float(x[0] - grid[-1]) - top * _STEP_PX  # the lattice of x - e - shadow, from its lowest value
     lattice = first + _STEP_PX * np.arange(size + len(grid) + top)
@@ -134,7 +144,45 @@ def _search(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, sigma: float,
     curv = y0 - 2.0 * y1 + y2
     with np.errstate(divide="ignore", invalid="ignore"):
         frac = np.where(inside & (curv > 0) & np.isfinite(curv), 0.5 * (y0 - y2) / curv, 0.0)
-    return grid[j] + np.clip(frac, -0.5, 0.5) * _GRID_PX, y1, inside
+    widest = np.argmin(sse[cols, j], axis=1) == len(shadows) - 1
+    return grid[j] + np.clip(frac, -0.5, 0.5) * _GRID_PX, y1, inside, widest
+
+
+def _blur_px(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, grid: np.ndarray, reach_px: float,
+             shadows: tuple[float, ...], sample_size: int = 100) -> float:
+    """The blur (px) whose crease search (:func:`_search`) fits ``sample_size`` of the ``profiles`` (spread
+    evenly) best: the smallest median residual."""
+    sample = np.arange(0, len(profiles), max(1, len(profiles) // sample_size))
+    known: dict[int, float] = {}
+
+    def cost(k: int) -> float:
+        if not 0 <= k < len(_SIGMAS):
+            return np.inf
+        if k not in known:
+            known[k] = float(np.median(_search(profiles[sample], x, wall[sample], _SIGMAS[k], grid, reach_px,
+                                               shadows)[1]))
+        return known[k]
+
+    # downhill from the middle trial to the one cheaper than both neighbours: the residual falls and then
+    # rises with the trial blur, so this is the cheapest of all (4-5 searches instead of 8; every one of the 88
+    # benchmark photos measures the same as with all 8 searched)
+    k = _START_SIGMA
+    while True:
+        if cost(k - 1) < cost(k) and cost(k - 1) <= cost(k + 1):
+            k -= 1
+        elif cost(k + 1) < cost(k):
+            k += 1
+        else:
+            break
+    sigma = _SIGMAS[k]
+    if 0 < k < len(_SIGMAS) - 1:  # the vertex of the parabola through the three costs around the best
+        (x0, x1, x2), (c0, c1, c2) = _SIGMAS[k - 1:k + 2], (cost(k - 1), cost(k), cost(k + 1))
+        den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+        a = (x2 * (c1 - c0) + x1 * (c0 - c2) + x0 * (c2 - c1)) / den
+        b = (x2 * x2 * (c0 - c1) + x1 * x1 * (c2 - c0) + x0 * x0 * (c1 - c2)) / den
+        if a > 0:
+            sigma = float(np.clip(-b / (2.0 * a), x0, x2))
+    return sigma
 
 
 def fit_crease(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, wall_px: np.ndarray, *,
@@ -157,51 +205,34 @@ def fit_crease(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, w
     margin_px : float
         Profile beyond the search range on either side, for the levels.
     sigma_px : float, optional
-        The blur; by default the trial (0.6-2.2 px) with the smallest median residual over ~100 of the points.
+        The blur; by default the trial (0.6-2.2 px) with the smallest median residual over ~100 of the points
+        (and over ~40 of the points fitted again with wider shadows, for those). A given blur is used for all.
 
     Returns
     -------
-    (crease points (N, 2) px, ok (N,) bool: found inside the search range, sigma_px)
+    (crease points (N, 2) px, ok (N,) bool: found inside the search range, sigma_px: the first search's blur)
     """
     pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
     nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
     wall = np.asarray(wall_px, dtype=np.float64).reshape(-1)
     if len(pts) == 0:
         return pts.copy(), np.zeros(0, bool), float(sigma_px or 1.0)
+    blur_given = sigma_px is not None
     w_max = float(wall.max())
     grid = np.arange(-(w_max + reach_px), reach_px + 1e-9, _GRID_PX)
     x = np.arange(grid[0] - margin_px, grid[-1] + w_max + max(_SHADOWS) + margin_px + 1e-9, _STEP_PX)
-    profiles = normal_profiles(linear if linear.ndim == 3 else linear[..., None], pts, nrm, x)
+    channels = linear if linear.ndim == 3 else linear[..., None]
+    profiles = normal_profiles(channels, pts, nrm, x)
     if sigma_px is None:
-        sample = np.arange(0, len(pts), max(1, len(pts) // 100))
-        known: dict[int, float] = {}
-
-        def cost(k: int) -> float:
-            if not 0 <= k < len(_SIGMAS):
-                return np.inf
-            if k not in known:
-                known[k] = float(np.median(_search(profiles[sample], x, wall[sample], _SIGMAS[k], grid, reach_px)[1]))
-            return known[k]
-
-        # downhill from the middle trial to the one cheaper than both neighbours: the residual falls and then
-        # rises with the trial blur, so this is the cheapest of all (4-5 searches instead of 8; every one of the 88
-        # benchmark photos measures the same as with all 8 searched)
-        k = _START_SIGMA
-        while True:
-            if cost(k - 1) < cost(k) and cost(k - 1) <= cost(k + 1):
-                k -= 1
-            elif cost(k + 1) < cost(k):
-                k += 1
-            else:
-                break
-        sigma_px = _SIGMAS[k]
-        if 0 < k < len(_SIGMAS) - 1:  # the vertex of the parabola through the three costs around the best
-            (x0, x1, x2), (c0, c1, c2) = _SIGMAS[k - 1:k + 2], (cost(k - 1), cost(k), cost(k + 1))
-            den = (x0 - x1) * (x0 - x2) * (x1 - x2)
-            a = (x2 * (c1 - c0) + x1 * (c0 - c2) + x0 * (c2 - c1)) / den
-            b = (x2 * x2 * (c0 - c1) + x1 * x1 * (c2 - c0) + x0 * x0 * (c1 - c2)) / den
-            if a > 0:
-                sigma_px = float(np.clip(-b / (2.0 * a), x0, x2))
-    e, _, inside = _search(profiles, x, wall, float(sigma_px), grid, reach_px)
+        sigma_px = _blur_px(profiles, x, wall, grid, reach_px, _SHADOWS)
+    e, _, inside, widest = _search(profiles, x, wall, float(sigma_px), grid, reach_px)
     ok = inside & np.isfinite(e)
+    again = np.flatnonzero(~ok | widest)
+    if again.size:
+        x = np.arange(x[0], grid[-1] + w_max + max(_WIDE_SHADOWS) + margin_px + 1e-9, _STEP_PX)
+        wide = normal_profiles(channels, pts[again], nrm[again], x)
+        sigma_wide = float(sigma_px) if blur_given else \
+            _blur_px(wide, x, wall[again], grid, reach_px, _WIDE_SHADOWS, sample_size=40)
+        e_wide, _, inside_wide, _ = _search(wide, x, wall[again], sigma_wide, grid, reach_px, _WIDE_SHADOWS)
+        e[again], ok[again] = e_wide, inside_wide & np.isfinite(e_wide)
     return pts + np.where(ok, e, 0.0)[:, None] * nrm, ok, float(sigma_px)
