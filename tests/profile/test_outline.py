@@ -98,3 +98,30 @@ def test_hole_without_a_closed_edge_is_dropped(rng: np.random.Generator) -> None
     assert len(kept) == 1 and abs(kept[0].points_px[:, 0].mean() - 90.3) < 1.0
     assert longest_gap(np.array([True, False, False, True, True, False])) == pytest.approx(2 / 6)
     assert longest_gap(np.array([False, True, True, False])) == pytest.approx(2 / 4)  # wraps around
+
+
+
+def test_points_placed_by_colour_beyond_their_neighbours_are_left_out(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the edge is placed by colour alone (a shadow as bright as the part), a run of 1-3 points 1-2 px
+    beyond the others (the colour's crossing of its half level jumping to another one, on fresh benchmark
+    photo 6060/17: 11 such points set a side, width +0.87 %; +0.22 % without them) is left out. The same
+    run placed by a luminance step, or lying inside its neighbours (the part's edge where they took a
+    shadow's), is kept."""
+    import asbuilt.profile.outline as outline
+
+    mask = np.zeros((120, 160), bool)
+    mask[20:100, 30:130] = True
+    (contour, _), = trace_regions(mask)
+    n = len(outline._oriented_ring(contour, 1.0, 1.5, mask)[0])
+    shift = np.full(n, -1.0)
+    shift[[40, 41, 42]] += 1.8  # out, placed by colour: left out
+    shift[[100, 101]] -= 1.8  # in, placed by colour: kept
+    shift[[160, 161, 162]] += 1.8  # out, a luminance step: kept
+    by_colour = np.zeros(n, bool)
+    by_colour[:150] = True
+    monkeypatch.setattr(outline, "_part_edges", lambda *args, **kwargs: (shift.copy(), by_colour.copy()))
+    monkeypatch.setattr(outline, "_consistent", lambda s, ok, **kwargs: ok.copy())  # the short-range test aside
+    _, _, ok, _ = outline.refine_outline(np.zeros((120, 160), np.float32), contour, inside_mask=mask)
+    assert not ok[[40, 41, 42]].any()
+    assert ok[[100, 101, 160, 161, 162]].all() and ok.sum() == n - 3
+

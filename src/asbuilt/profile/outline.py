@@ -41,6 +41,10 @@ _LUMA_BGR = np.array([0.0722, 0.7152, 0.2126])  # Rec. 709 luminance weights of 
 #: fitted on the measurement benchmark's default photos (seed 2026) so that the reported uncertainties of
 #: hole diameters, widths and heights cover the errors there (``benchmarks/measure_bench.py``)
 EDGE_BIAS_PX = 0.12
+#: a point placed by colour more than this (px) farther from the material than the median of its ring
+#: neighbours within ``COLOUR_RUN_HALF`` points is left out (see :func:`refine_outline`)
+COLOUR_BEYOND_PX = 1.0
+COLOUR_RUN_HALF = 12
 
 
 def _lut() -> np.ndarray:
@@ -351,19 +355,26 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
     return shift, by_colour
 
 
-def _consistent(shift: np.ndarray, ok: np.ndarray, half: int = 4, tol_px: float = 0.6) -> np.ndarray:
-    """Points whose shift agrees with the running median of ``±half`` ring neighbours (a step chosen
-    differently from its neighbours', e.g. a shadow's edge among the part's, is an outlier)."""
+def _running_median(shift: np.ndarray, ok: np.ndarray, half: int) -> np.ndarray:
+    """(N,) median of the ``ok`` shifts among each point's ``±half`` ring neighbours (itself included);
+    NaN where at most ``half`` of them are ``ok``."""
     n = len(shift)
-    if n < 2 * half + 1:
-        return ok.copy()
     idx = (np.arange(n)[:, None] + np.arange(-half, half + 1)[None, :]) % n
     window = np.where(ok[idx], shift[idx], np.nan)
     enough = np.isfinite(window).sum(axis=1) > half
     med = np.full(n, np.nan)
     if enough.any():
         med[enough] = np.nanmedian(window[enough], axis=1)
-    return ok & enough & (np.abs(shift - np.nan_to_num(med)) <= tol_px)
+    return med
+
+
+def _consistent(shift: np.ndarray, ok: np.ndarray, half: int = 4, tol_px: float = 0.6) -> np.ndarray:
+    """Points whose shift agrees with the running median of ``±half`` ring neighbours (a step chosen
+    differently from its neighbours', e.g. a shadow's edge among the part's, is an outlier)."""
+    if len(shift) < 2 * half + 1:
+        return ok.copy()
+    med = _running_median(shift, ok, half)
+    return ok & np.isfinite(med) & (np.abs(shift - np.nan_to_num(med)) <= tol_px)
 
 
 def _luminance_steps(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, offsets: np.ndarray
@@ -644,7 +655,14 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
 
     Each normal is sampled over ``±search_px`` (the mask's error) on the linear colour channels; the
     edge is chosen among the luminance profile's sharp steps by their change of chromaticity
-    (:func:`_part_edges`).
+    (:func:`_part_edges`). Points whose step disagrees with their 4 ring neighbours on either side are left
+    out, and so are points placed by colour alone that lie more than ``COLOUR_BEYOND_PX`` farther from the
+    material than the median of their ``COLOUR_RUN_HALF`` neighbours on either side: where a shadow is as
+    bright as the part, the colour's half-way crossing can jump to another one outside, and a run of 1-3
+    such points sets a side (11 points on fresh benchmark photo 6060/17: width +0.87 %, +0.22 % without
+    them). Placed inside their neighbours they are kept: there they are the part's edge where the others
+    took a shadow's. A feature standing out by over a pixel for fewer than ~12 points, seen by colour alone,
+    is lost with them.
 
     Parameters
     ----------
@@ -682,6 +700,10 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
         shift, by_colour = _part_edges(normal_profiles(linear, pts, nrm, offsets), offsets, min_contrast)
     ok = np.isfinite(shift) & (shift > offsets[0] + 1.0) & (shift < offsets[-1] - 1.0)
     ok &= _consistent(shift, ok)
+    if by_colour.any() and len(shift) > 2 * COLOUR_RUN_HALF:
+        # colour bleeds outwards, past the part's edge (JPEG stores colour at half resolution in 16 px blocks)
+        with np.errstate(invalid="ignore"):
+            ok &= ~(by_colour & (shift > _running_median(shift, ok, COLOUR_RUN_HALF) + COLOUR_BEYOND_PX))
     return pts + np.where(ok, shift, 0.0)[:, None] * nrm, nrm, ok, by_colour & ok
 
 
