@@ -41,8 +41,8 @@ _LUMA_BGR = np.array([0.0722, 0.7152, 0.2126])  # Rec. 709 luminance weights of 
 #: fitted on the measurement benchmark's default photos (seed 2026) so that the reported uncertainties of
 #: hole diameters, widths and heights cover the errors there (``benchmarks/measure_bench.py``)
 EDGE_BIAS_PX = 0.12
-#: a point placed by colour more than this (px) farther from the material than the median of its ring
-#: neighbours within ``COLOUR_RUN_HALF`` points is left out (see :func:`refine_outline`)
+#: a point of a part's outline placed by colour more than this (px) farther from the material than the median
+#: of its ring neighbours within ``COLOUR_RUN_HALF`` points is left out (see :func:`refine_outline`)
 COLOUR_BEYOND_PX = 1.0
 COLOUR_RUN_HALF = 12
 
@@ -650,19 +650,22 @@ def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brigh
 
 def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: np.ndarray | None = None,
                    search_px: float = 6.0, min_contrast: float = 0.01, smooth_px: float = 1.5,
-                   spacing_px: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   spacing_px: float = 1.0, colour_beyond_px: float | None = COLOUR_BEYOND_PX
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Move a part's (or a hole's) mask boundary onto the part's own edge, past shadows and walls.
 
     Each normal is sampled over ``±search_px`` (the mask's error) on the linear colour channels; the
     edge is chosen among the luminance profile's sharp steps by their change of chromaticity
     (:func:`_part_edges`). Points whose step disagrees with their 4 ring neighbours on either side are left
-    out, and so are points placed by colour alone that lie more than ``COLOUR_BEYOND_PX`` farther from the
+    out, and so are points placed by colour alone that lie more than ``colour_beyond_px`` farther from the
     material than the median of their ``COLOUR_RUN_HALF`` neighbours on either side: where a shadow is as
     bright as the part, the colour's half-way crossing can jump to another one outside, and a run of 1-3
     such points sets a side (11 points on fresh benchmark photo 6060/17: width +0.87 %, +0.22 % without
     them). Placed inside their neighbours they are kept: there they are the part's edge where the others
     took a shadow's. A feature standing out by over a pixel for fewer than ~12 points, seen by colour alone,
-    is lost with them.
+    is lost with them. :func:`subpixel_rings` does not apply this to holes (``colour_beyond_px=None``): on
+    the holes of held-out benchmark seed 1212 it took a hole's right rim points and left the consensus
+    circle another ring (diameter -0.019 -> +0.333 mm).
 
     Parameters
     ----------
@@ -700,10 +703,10 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
         shift, by_colour = _part_edges(normal_profiles(linear, pts, nrm, offsets), offsets, min_contrast)
     ok = np.isfinite(shift) & (shift > offsets[0] + 1.0) & (shift < offsets[-1] - 1.0)
     ok &= _consistent(shift, ok)
-    if by_colour.any() and len(shift) > 2 * COLOUR_RUN_HALF:
+    if colour_beyond_px is not None and by_colour.any() and len(shift) > 2 * COLOUR_RUN_HALF:
         # colour bleeds outwards, past the part's edge (JPEG stores colour at half resolution in 16 px blocks)
         with np.errstate(invalid="ignore"):
-            ok &= ~(by_colour & (shift > _running_median(shift, ok, COLOUR_RUN_HALF) + COLOUR_BEYOND_PX))
+            ok &= ~(by_colour & (shift > _running_median(shift, ok, COLOUR_RUN_HALF) + colour_beyond_px))
     return pts + np.where(ok, shift, 0.0)[:, None] * nrm, nrm, ok, by_colour & ok
 
 
@@ -804,6 +807,7 @@ def subpixel_rings(linear: np.ndarray, region_mask: np.ndarray, outer: np.ndarra
 
     def one(contour: np.ndarray, is_hole: bool) -> tuple[Ring, np.ndarray]:
         pts, nrm, ok, by_colour = refine_outline(linear, contour, inside_mask=region_mask, search_px=search_px,
+                                                 colour_beyond_px=None if is_hole else COLOUR_BEYOND_PX,
                                                  min_contrast=min_contrast, smooth_px=smooth_px)
         return Ring(pts[ok], nrm[ok], is_hole, by_colour[ok]), ok
 
