@@ -42,6 +42,17 @@ def test_crease_is_found_from_either_step(wall_px: float, start: str, rng: np.ra
     assert 0.75 <= sigma <= 1.25
 
 
+def _layered(levels: list[list[float]], edges_px: list[float], sigma_px: float, rng: np.random.Generator
+             ) -> np.ndarray:
+    """(80, 120, 3) float32 linear BGR: ``levels`` (K, 3) in turn along x, changing at the K - 1 vertical
+    ``edges_px``, each blurred by ``sigma_px``, plus noise of 0.003."""
+    x = np.arange(120, dtype=np.float64)[None, :, None]
+    steps = [np.ones_like(x), *(ndtr((x - at) / sigma_px) for at in edges_px), np.zeros_like(x)]
+    image = sum(np.array(level) * (steps[k] - steps[k + 1]) for k, level in enumerate(levels))
+    return (np.broadcast_to(image, (80, 120, 3))
+            + rng.normal(0, 0.003, (80, 120, 3))).astype(np.float32)
+
+
 @pytest.mark.parametrize("shadow_px", [6.0, 7.0])
 @pytest.mark.parametrize("start", ["crease", "foot"])
 def test_crease_is_found_beside_a_wide_shadow(shadow_px: float, start: str, rng: np.random.Generator) -> None:
@@ -49,13 +60,8 @@ def test_crease_is_found_beside_a_wide_shadow(shadow_px: float, start: str, rng:
     (a light low beside the part, as on held-out benchmark photo 18, whose side came out 3 px off at both
     steps while shadows were tried only up to 4 px wide): the fit returns the crease from either step."""
     crease, wall_px = 40.3, 2.5
-    x = np.arange(120, dtype=np.float64)[None, :, None]
-    levels = [np.array([0.40, 0.42, 0.43]), np.array([0.14, 0.15, 0.15]), np.array([0.21, 0.22, 0.22]),
-              np.array([0.74, 0.77, 0.78])]  # top face, wall, shadow, lit table
-    steps = [ndtr((x - at) / 1.0) for at in (crease, crease + wall_px, crease + wall_px + shadow_px)]
-    image = levels[0] * (1 - steps[0]) + levels[1] * (steps[0] - steps[1]) + levels[2] * (steps[1] - steps[2]) \
-        + levels[3] * steps[2]
-    image = (np.broadcast_to(image, (80, 120, 3)) + rng.normal(0, 0.003, (80, 120, 3))).astype(np.float32)
+    image = _layered([[0.40, 0.42, 0.43], [0.14, 0.15, 0.15], [0.21, 0.22, 0.22], [0.74, 0.77, 0.78]],
+                     [crease, crease + wall_px, crease + wall_px + shadow_px], 1.0, rng)  # top, wall, shadow, table
     y = np.arange(20.0, 60.0)
     x0 = crease + (0.0 if start == "crease" else wall_px + 1.0)
     points = np.column_stack([np.full(len(y), x0), y])
@@ -72,13 +78,8 @@ def test_crease_is_found_beside_a_shadow_wider_than_first_tried(shadow_px: float
     one, whose outer edge lies just past the first profile, put it 0.6 px out; fitted again with shadows
     every half pixel to 16 px, the crease is found from the step at the crease, to 0.15 px."""
     crease, wall_px = 40.3, 1.4
-    x = np.arange(120, dtype=np.float64)[None, :, None]
-    levels = [np.array([0.35, 0.36, 0.37]), np.array([0.16, 0.16, 0.17]), np.array([0.17, 0.17, 0.17]),
-              np.array([0.64, 0.67, 0.68])]  # top face, wall, shadow, lit table
-    steps = [ndtr((x - at) / 0.95) for at in (crease, crease + wall_px, crease + wall_px + shadow_px)]
-    image = levels[0] * (1 - steps[0]) + levels[1] * (steps[0] - steps[1]) + levels[2] * (steps[1] - steps[2]) \
-        + levels[3] * steps[2]
-    image = (np.broadcast_to(image, (80, 120, 3)) + rng.normal(0, 0.003, (80, 120, 3))).astype(np.float32)
+    image = _layered([[0.35, 0.36, 0.37], [0.16, 0.16, 0.17], [0.17, 0.17, 0.17], [0.64, 0.67, 0.68]],
+                     [crease, crease + wall_px, crease + wall_px + shadow_px], 0.95, rng)  # top, wall, shadow, table
     y = np.arange(20.0, 60.0)
     points = np.column_stack([np.full(len(y), crease + 0.3), y])
     found, ok, _ = fit_crease(image, points, np.tile([1.0, 0.0], (len(y), 1)), np.full(len(y), wall_px))
