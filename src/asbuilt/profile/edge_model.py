@@ -20,7 +20,7 @@ by a grid search (``s`` every pixel up to 8 px: a light low beside the part cast
 wall, and a shadow's outer edge left out of the model pulls the crease towards it) and ``e`` refined by
 a parabola through the residuals, ``sigma`` as the value that fits the points best. Where the best
 crease lies at the end of its range or the best shadow is the widest tried, the point is fitted again
-with shadows up to 16 px (every half pixel) over a longer profile, with its own blur: a side light at
+with shadows up to 16 px (every half pixel beyond 8) over a longer profile, with its own blur: a side light at
 35-55 degrees casts a shadow 10-60 px wide beside a 3-7 mm part, and a dark wall 1-1.5 px wide beside it
 is then read at the foot, 1-1.7 px inside the crease (benchmark photos 5050/11 and 8080/11: heights
 -0.50 % and -0.16 %; -0.005 % and +0.036 % now). The result is always the crease, to be mapped at the
@@ -46,8 +46,8 @@ _RIDGE = 1e-4  # relative ridge on the normal equations (a band narrower than th
 _SIGMAS = (0.6, 0.75, 0.9, 1.05, 1.25, 1.5, 1.8, 2.2)  # blur trials, px
 _START_SIGMA = 3  # the trial the search for the blur starts from (1.05 px)
 _SHADOWS = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)  # widths (px) of a shadow band beyond the foot tried
-# tried again where the first search failed or chose the widest: every half pixel up to 16 px (a 1 px grid puts
-# the crease where crease + wall + shadow meets the shadow's outer edge, up to 0.5 px off)
+# tried again where the first search failed or chose the widest: those, then every half pixel up to 16 px (on a
+# 1 px grid there, a shadow whose outer edge lay between two widths moved the crease 0.6 px to meet it)
 _WIDE_SHADOWS = (*_SHADOWS, *(8.0 + 0.5 * k for k in range(1, 17)))
 
 

@@ -680,6 +680,8 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
     smooth_px : float
         Gaussian smoothing (px along the contour) of the mask's boundary before its normals are taken:
         about the size of the mask's pixels when it was computed on a reduced image.
+    colour_beyond_px : float or None
+        How far (px) a point placed by colour may lie beyond its neighbours' median; None: any distance.
 
     Returns
     -------
@@ -704,7 +706,7 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
     ok = np.isfinite(shift) & (shift > offsets[0] + 1.0) & (shift < offsets[-1] - 1.0)
     ok &= _consistent(shift, ok)
     if colour_beyond_px is not None and by_colour.any() and len(shift) > 2 * COLOUR_RUN_HALF:
-        # colour bleeds outwards, past the part's edge (JPEG stores colour at half resolution in 16 px blocks)
+        # the colour's half-way crossing, slow and noisy beside a shadow as bright as the part, jumped outwards
         with np.errstate(invalid="ignore"):
             ok &= ~(by_colour & (shift > _running_median(shift, ok, COLOUR_RUN_HALF) + colour_beyond_px))
     return pts + np.where(ok, shift, 0.0)[:, None] * nrm, nrm, ok, by_colour & ok
