@@ -76,7 +76,7 @@ from benchmarks.common import print_table, run_job, write_results
 
 DATA = Path(os.environ.get("ASBUILT_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 SEED = 2026  # the benchmark photos' seed (with each photo's index)
-HELD_OUT_SEED = 3030  # --held-out: photos no method was tuned on
+HELD_OUT_SEED = 3030  # --held-out's default seed; looked into since (module notes): --seed N for a fresh one
 SIZES = [(1632, 1224), (2048, 1536), (2304, 1728), (2592, 1944)]  # 2.0, 3.1, 4.0, 5.0 MP
 SPEED_SIZES = [(1632, 1224), (2048, 1536), (2592, 1944)]
 N_ARUCO, N_CIRCLE = 32, 12

@@ -707,8 +707,8 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
     ok &= _consistent(shift, ok)
     if colour_beyond_px is not None and by_colour.any() and len(shift) > 2 * COLOUR_RUN_HALF:
         # the colour's half-way crossing, slow and noisy beside a shadow as bright as the part, jumped outwards
-        with np.errstate(invalid="ignore"):
-            ok &= ~(by_colour & (shift > _running_median(shift, ok, COLOUR_RUN_HALF) + colour_beyond_px))
+        # (no median: NaN, the comparison is False and the point stays)
+        ok &= ~(by_colour & (shift > _running_median(shift, ok, COLOUR_RUN_HALF) + colour_beyond_px))
     return pts + np.where(ok, shift, 0.0)[:, None] * nrm, nrm, ok, by_colour & ok
 
 
