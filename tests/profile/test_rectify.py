@@ -41,16 +41,22 @@ GREY = {"table": (0.7, 0.7, 0.7), "wall": (0.15, 0.15, 0.15), "top": (0.35, 0.35
 BLUE_LIT_WALL = {"table": (0.5, 0.5, 0.5), "wall": (0.195, 0.39, 0.977), "top": (0.1, 0.2, 0.5)}
 
 
-def _photo(mapping: PlaneMapping, colours: dict[str, tuple[float, float, float]] = GREY) -> np.ndarray:
+def _photo(mapping: PlaneMapping, colours: dict[str, tuple[float, float, float]] = GREY,
+           shadow_mm: tuple[float, float] | None = None) -> np.ndarray:
     """(280, 280, 3) linear photo of the block (grey top face, dark wall, bright table unless ``colours``
-    say otherwise), blurred 1 px."""
+    say otherwise), blurred 1 px; with ``shadow_mm``, the block's shadow on the table (``colours["shadow"]``)
+    reaches that far beyond its foot."""
     import cv2
 
     scale = 4
     image = np.zeros((280 * scale, 280 * scale, 3), np.float32)
     image[:] = colours["table"]
     hull = MultiPoint(np.vstack([SQUARE, mapping.px_from_plane(SQUARE, THICKNESS)])).convex_hull
-    for ring, name in ((np.asarray(hull.exterior.coords), "wall"), (mapping.px_from_plane(SQUARE, THICKNESS), "top")):
+    layers = [(np.asarray(hull.exterior.coords), "wall"), (mapping.px_from_plane(SQUARE, THICKNESS), "top")]
+    if shadow_mm is not None:
+        cast = MultiPoint(np.vstack([SQUARE, SQUARE + np.asarray(shadow_mm)])).convex_hull
+        layers.insert(0, (np.asarray(cast.exterior.coords), "shadow"))
+    for ring, name in layers:
         corners = np.rint(((ring + 0.5) * scale - 0.5) * 16).astype(np.int32).reshape(-1, 1, 2)
         cv2.fillPoly(image, [corners], colours[name], lineType=cv2.LINE_8, shift=4)
     small = cv2.resize(image, (280, 280), interpolation=cv2.INTER_AREA)
@@ -187,3 +193,31 @@ def test_a_narrow_walls_crease_is_read_on_the_top_face_with_wobbling_normals(rng
     side = bottom[kept] & (mm[:, 0] > 160.0) & (mm[:, 0] < 240.0)  # away from the corners
     assert side.sum() > 60 and on_top[side].mean() > 0.9  # read on the top face
     assert abs(np.median(mm[side, 1]) - 150.0) < 0.3
+
+
+# a reddish part whose wall in view is as dark as its shadow on the grey table (linear BGR; luminance 0.15)
+DARK_WALL_AND_SHADOW = {"table": (0.5, 0.5, 0.5), "shadow": (0.154, 0.154, 0.154), "wall": (0.06, 0.12, 0.3),
+                        "top": (0.15, 0.3, 0.75)}
+
+
+def test_a_dark_walls_foot_placed_by_colour_beside_its_shadow_is_read_on_the_crease() -> None:
+    """A 5 px wall in view as dark as the shadow 5 px wide beyond its foot (a light beside the camera):
+    the foot shows only in colour, and the step found by luminance is the shadow's outer edge. In runs of
+    10 points, 9 are placed by colour on the foot and 1 on the shadow's edge. The points placed by colour,
+    all left out before, are kept and read on the crease (a sharp step one wall inside them); the points
+    on the shadow's edge, read at the foot 5 px out before, are left out (the crease lies deeper than one
+    wall inside them). Fresh benchmark photo 6060/29: height +1.14 % before, +0.002 % now."""
+    mapping = _mapping((0.0, 200.0))
+    pts, nrm = _outline_in_view(mapping)
+    wall = np.sum(parallax_px(pts, mapping, THICKNESS) * nrm, axis=1)
+    side = (np.abs(nrm[:, 0] + 1.0) < 1e-9) & (np.abs(pts[:, 1] - 200.0) < 40.0)  # x = 150, off the corners
+    assert np.allclose(wall[side], 5.0, atol=0.1)
+    image = _photo(mapping, DARK_WALL_AND_SHADOW, shadow_mm=(-5.0, 0.0))
+    by_colour = side & (np.arange(len(pts)) % 10 != 0)
+    on_shadow_edge = side & ~by_colour
+    found = pts + 5.0 * on_shadow_edge[:, None] * nrm
+    mm, on_top, kept = outline_to_mm(image, found, nrm, mapping, THICKNESS, by_colour=by_colour)
+    assert kept[by_colour].mean() > 0.95 and not kept[on_shadow_edge].any()
+    read = by_colour[kept]
+    assert on_top[read].all()
+    assert np.abs(mm[read, 0] - 150.0).max() < 0.2 and abs(np.median(mm[read, 0]) - 150.0) < 0.05

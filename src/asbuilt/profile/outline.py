@@ -32,7 +32,7 @@ import numpy as np
 __all__ = ["EDGE_BIAS_PX", "Ring", "edge_points_along", "edge_sigma_px", "is_crease_of_wall", "linear_channels",
            "linear_gray", "log_chromaticity", "longest_gap", "normal_profiles", "part_colour_ends_inside",
            "refine_outline", "refine_ring", "ring_normals", "shadow_starts_inside", "step_inside_dark_band",
-           "subpixel_rings", "trace_regions"]
+           "strongest_step_inside", "subpixel_rings", "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 _LUMA_BGR = np.array([0.0722, 0.7152, 0.2126])  # Rec. 709 luminance weights of linear B, G, R
@@ -476,6 +476,45 @@ def is_crease_of_wall(linear: np.ndarray, points: np.ndarray, normals: np.ndarra
         b = (pp * tb - pt * pb) / np.maximum(det, 1e-30)
         beyond |= (sin >= min_sin) & (a >= wall_colour_share * np.maximum(a + b, 1e-12))
     return (crease <= crease_share * largest) & beyond
+
+
+def strongest_step_inside(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, wall_px: np.ndarray, *,
+                          extra_px: float = 8.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The strongest change of brightness inside each edge point (N, 2) px beside a wall ``wall_px`` (N,) wide.
+
+    The change at an offset is the luminance difference (linear light (H, W, 3) or (H, W)) between 1.5 px
+    beyond and 1.5 px before it along the outward normal; it is searched from 1.5 px to ``wall_px +
+    extra_px`` inside the point. Beside a wall in view this is the wall's crease (the top face and the
+    wall are lit differently) one wall inside the foot.
+
+    Returns
+    -------
+    offset : (N,) float64
+        Where that change crosses the half level between its sides (px along the normal, negative: inside).
+    change : (N,) float64
+        Its size.
+    own : (N,) float64
+        The largest change within 0.75 px of the point itself.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    wall = np.asarray(wall_px, dtype=np.float64).reshape(-1)
+    if len(pts) == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    step = 0.25
+    m = round(1.5 / step)
+    offsets = np.arange(-(float(wall.max()) + extra_px + 1.5), 3.0 + step / 2, step)
+    lum = linear @ _LUMA_BGR.astype(np.float32) if linear.ndim == 3 else linear
+    prof = normal_profiles(np.asarray(lum, dtype=np.float32), pts, normals, offsets)
+    change = np.zeros_like(prof)
+    change[:, m:-m] = np.abs(prof[:, 2 * m:] - prof[:, :-2 * m])
+    searched = (offsets[None, :] <= -1.5) & (offsets[None, :] >= -(wall[:, None] + extra_px))
+    inside = np.where(searched, change, -1.0)
+    rows = np.arange(len(pts))
+    peak = np.argmax(inside, axis=1)
+    pos = _half_level(prof, rows, peak, np.full(len(pts), m), stretch=2)
+    offset = np.where(np.isfinite(pos), offsets[0] + pos * step, offsets[peak])
+    own = np.where(np.abs(offsets)[None, :] <= 0.75, change, 0.0).max(axis=1)
+    return offset, inside[rows, peak], own
 
 
 def shadow_starts_inside(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, *, reach_px: float = 8.0,

@@ -28,6 +28,9 @@ SHADOW_DARKER = 0.1  # a shadow band is darker than the lit table beyond it by a
 SHADOW_START_REACH_PX = 8.0  # how far inside a point placed by colour a shadow's start is looked for
 SHADOW_START_DROP = 0.15  # ... a fall of brightness by at least this share of the level inside it
 PARTNER_TOL_PX = 1.0  # how far outside the outline a point's partner at the other height may fall (noise)
+CREASE_TOL_PX = 1.0  # beside a wall wider than MAX_MERGED_WALL_PX: how near one wall inside a foot its crease lies
+CREASE_OVER_OWN = 3.0  # ... a point placed by colour is a foot where the crease's step is this much its own
+DEEPER_STEP_SHARE = 0.5  # ... a step found is not a foot where one this share of it lies deeper than the crease
 
 
 def ring_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping, thickness_mm: float = 0.0
@@ -156,7 +159,15 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     wall shows its crease and its foot as two steps, and either may be the one found: where it is the
     crease (:func:`~asbuilt.profile.outline.is_crease_of_wall`, and so are most of its 8 ring neighbours)
     it is read on the top face (held-out photos 6060/6, a 4.6 px wall, and 6060/19, a 4.2 px wall lit
-    like the table: height -1.55 % and -1.09 % read at the foot; -0.01 % and -0.005 % now). The wall's
+    like the table: height -1.55 % and -1.09 % read at the foot; -0.01 % and -0.005 % now). Where it is
+    the foot, the crease is the strongest step of brightness inside the point
+    (:func:`~asbuilt.profile.outline.strongest_step_inside`), within ``CREASE_TOL_PX`` of one wall inside.
+    A dark wall beside a shadow as dark (a light beside the camera) shows its foot only in colour: a point
+    placed there by colour, with no step of its own and the crease's step one wall inside, is read on the
+    crease; a point found by luminance with a step at least ``DEEPER_STEP_SHARE`` of its own more than one
+    wall inside is the shadow's outer edge, and is left out (fresh benchmark photo 6060/29, a 5.4 px wall
+    beside a 5 px shadow: its side was read from the few points on the shadow's edge, height +1.14 %;
+    +0.002 % now). The wall's
     width is the parallax across the side's own direction (:func:`~asbuilt.profile.outline.ring_normals`):
     across the mask's normals, the parallax along the side made a 1.5 px wall 0.4-3.3 px wide, and the
     crease fitted to a wall of the wrong width was read up to a wall's width inside (points whose
@@ -181,7 +192,8 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     ``by_colour`` (N,) flags the points that :func:`~asbuilt.profile.outline.refine_outline` placed where
     the chromaticity passes half-way, no luminance step being the part's. That is the edge of a part
     about as dark as its shadow, which lies beyond a hidden wall (a light beside the camera). Where the
-    wall is in view such points are left out: there the silhouette is the wall's foot, and on a dark wall a
+    wall is in view such points are left out (but for the feet read on their crease, above): there the
+    silhouette is the wall's foot, and on a dark wall a
     JPEG's colour (half resolution, 16 px blocks, faint colour rounded to grey) can end 2-4 px before the
     luminance step that is the foot (measured on a JPEG photo with a 21 px wall: the same scene without
     JPEG has no such points).
@@ -193,6 +205,7 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
         ring_normals,
         shadow_starts_inside,
         step_inside_dark_band,
+        strongest_step_inside,
     )
 
     pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
@@ -212,7 +225,8 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     # a wall wider than the blur: the step found is its foot or, one wall's width inside it, its crease;
     # a crease is taken where most of the 9 points around it are creases too (a lone one is a corner's)
     resolved = np.flatnonzero(wall > MAX_MERGED_WALL_PX)
-    crest = resolved[:0]
+    crest = foot_by_colour = beyond_foot = resolved[:0]
+    creases = pts[:0]
     if resolved.size:
         flagged = np.zeros(len(pts), bool)
         flagged[resolved] = is_crease_of_wall(linear, pts[resolved], nrm[resolved], wall[resolved])
@@ -220,6 +234,19 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
         crest = np.flatnonzero(flagged & (flagged[window].mean(axis=1) >= 0.5))
         mm[crest] = mapping.to_plane(pts[crest], thickness_mm)
         on_top[crest] = True
+        # the strongest step inside: the crease one wall inside a foot (the wall and the top face are lit
+        # differently); a point placed by colour with no step of its own there is a dark wall's foot beside an
+        # equally dark shadow, read on the crease; a step found with a strong one deeper is a shadow's edge
+        step_at, change, own = strongest_step_inside(linear, pts[resolved], nrm[resolved], wall[resolved])
+        placed = np.zeros(len(resolved), bool) if by_colour is None else np.asarray(by_colour, bool)[resolved]
+        one_wall = np.abs(step_at + wall[resolved]) <= CREASE_TOL_PX
+        footed = placed & one_wall & (change >= CREASE_OVER_OWN * own)
+        foot_by_colour = resolved[footed]
+        creases = pts[foot_by_colour] + step_at[footed, None] * nrm[foot_by_colour]
+        mm[foot_by_colour] = mapping.to_plane(creases, thickness_mm)
+        on_top[foot_by_colour] = True
+        beyond_foot = resolved[~placed & ~flagged[resolved] & (step_at < -(wall[resolved] + CREASE_TOL_PX))
+                               & (change >= DEEPER_STEP_SHARE * own)]
     # where the wall is hidden the silhouette is the top edge and all beyond it is table, lit or in the
     # part's shadow: a step found on the shadow's outer edge moves in onto the part's
     hidden = np.flatnonzero(wall <= 0.25)
@@ -247,6 +274,8 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
         seen[fit[agree]] = crease[agree]
         outline[fit[agree]] = crease[agree] + wall[fit[agree], None] * nrm[fit[agree]]
     outline[crest] = pts[crest] + wall[crest, None] * nrm[crest]
+    seen[foot_by_colour] = creases
+    outline[foot_by_colour] = creases + wall[foot_by_colour, None] * nrm[foot_by_colour]
     top_ok, foot_ok = readings_possible(outline, seen, offset, foot_px=outline)
     to_top = np.flatnonzero(~read_top & top_ok & ~foot_ok)
     to_foot = np.flatnonzero(read_top & foot_ok & ~top_ok)
@@ -255,5 +284,8 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     read_top[to_top], read_top[to_foot] = True, False
     kept = top_ok | foot_ok
     if by_colour is not None:
-        kept &= ~(np.asarray(by_colour, bool) & (wall > 0.25))
+        dropped = np.asarray(by_colour, bool) & (wall > 0.25)
+        dropped[foot_by_colour] = False
+        kept &= ~dropped
+    kept[beyond_foot] = False
     return mm[kept], read_top[kept], kept
