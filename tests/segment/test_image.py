@@ -174,13 +174,17 @@ def test_table_in_a_holes_shadow_is_seen_through() -> None:
     assert not opened[(fg == 1) & ~hole].any()
 
 
-@pytest.mark.parametrize("half_axes", [(10, 18), (13, 20)])
-def test_a_hole_too_small_for_the_working_image_is_opened(half_axes: tuple[int, int],
+@pytest.mark.parametrize(("half_axes", "lit"), [((5, 12), True), ((10, 18), False), ((13, 20), False)],
+                         ids=["10x24 lit", "20x36 in shadow", "26x40 in shadow"])
+def test_a_hole_too_small_for_the_working_image_is_opened(half_axes: tuple[int, int], lit: bool,
                                                           monkeypatch: pytest.MonkeyPatch) -> None:
     """A grey plate on a brown table, 4 MP, with the table seen through a hole at a tilt: a lens 20-26 x
-    36-40 px in the hole's shadow (fresh benchmark photo 8080/20 had one). At the working image's ~0.5 MP
-    it is a few half-part-coloured pixels and was filled as a speck; looked at again at 1.5 times that
-    resolution it opens. The plate without the hole gets no hole, and the same mask as without that look."""
+    36-40 px in the hole's shadow (benchmark photo 8080/20 had one), or 10 x 24 px and lit (9090/5: a 4.2 mm
+    hole in a 7.9 mm plate seen at 16 degrees). At the working image's ~0.5 MP it is a few
+    half-part-coloured pixels and was filled as a speck; looked at again in the photo itself it opens. The
+    small lens (219 px) opens too: 125 px of it pass the test there, under the 159 px of the smallest hole
+    but over half of it (at 1.5 times the working resolution, as before, 21 px passed). The plate without
+    the hole gets no hole, and the same mask as without that look."""
     import cv2
 
     from asbuilt.profile.outline import trace_regions
@@ -194,7 +198,7 @@ def test_a_hole_too_small_for_the_working_image_is_opened(half_axes: tuple[int, 
         if with_hole:
             lens = np.zeros((h, w), np.uint8)
             cv2.ellipse(lens, (1000, 800), half_axes, 0, 0, 360, 1, -1)
-            image[lens.astype(bool)] = (22, 39, 54)  # the table, in the hole's shadow
+            image[lens.astype(bool)] = (62, 108, 150) if lit else (22, 39, 54)  # the table, lit or in shadow
         noise = np.random.default_rng(0).normal(0.0, 2.0, image.shape)
         return np.clip(cv2.GaussianBlur(image, (0, 0), 1.0) + noise, 0, 255).astype(np.uint8)
 

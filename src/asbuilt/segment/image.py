@@ -299,9 +299,10 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     full = cv2.resize(fg.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) >= 0.5 if scale < 1.0 \
         else fg.astype(bool)
+    min_hole_px = max(30, int(4e-5 * h * w))
+    rescued = None
     if by_colour and scale < 1.0:
-        full = _open_small_seen_through(image, full, fg, dist, dist_abs, centres, spread, scale,
-                                        max(30, int(4e-5 * h * w)))
+        full, rescued = _open_small_seen_through(image, full, fg, dist, dist_abs, centres, spread, scale, min_hole_px)
     if keep_inside:
         full |= _filled_inside(full, keep_inside)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(full.astype(np.uint8), connectivity=8)
@@ -322,7 +323,7 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
                 f"a part touches the image border (at x={x}..{x + bw}, y={y}..{y + bh}): it may be cut off",
                 hint="move the camera back or the part towards the centre so that it is wholly in view",
             )
-        parts.append(PartMask(_fill_small_holes(m, max(30, int(4e-5 * h * w)), (x, y, bw, bh)), (x, y, bw, bh), area))
+        parts.append(PartMask(_fill_small_holes(m, min_hole_px, (x, y, bw, bh), keep=rescued), (x, y, bw, bh), area))
     if not parts:
         raise SegmentationError("nothing could be separated from the background as a part",
                                 hint="use a background that contrasts with the part, or give --roi x,y,w,h")
@@ -369,28 +370,32 @@ def _seen_through(fg: np.ndarray, chroma: np.ndarray, dist: np.ndarray, dist_abs
     return cv2.morphologyEx(table_like.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
 
 
-#: the table seen through a hole too small for the working image is looked for again at this many times
-#: its resolution, in windows around the part's pixels whose colour is not surely the part's
-RESCUE_ZOOM = 1.5
+#: the table seen through a hole too small for the working image is looked for again in the photo itself, in
+#: at most this many windows around the part's pixels whose colour is not surely the part's
 RESCUE_MAX_WINDOWS = 40
+#: ... and a region found there is opened from this share of the smallest hole's area up
+RESCUE_MIN_SHARE = 0.5
 
 
 def _open_small_seen_through(image: np.ndarray, full: np.ndarray, fg: np.ndarray, dist: np.ndarray,
                              dist_abs: np.ndarray, centres: np.ndarray, spread: np.ndarray, scale: float,
-                             min_hole_px: int) -> np.ndarray:
-    """``full`` (H, W) bool with the holes opened that the working image (``fg`` (h, w), ``dist`` (h, w), at
-    ``scale``; ``dist_abs`` the absolute distances of :func:`_nearest`) was too coarse for.
+                             min_hole_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(full (H, W) bool with the holes opened that the working image was too coarse for, opened (H, W)
+    bool: those pixels)``; the working image is ``fg`` (h, w) and ``dist`` (h, w) at ``scale``, ``dist_abs``
+    the absolute distances of :func:`_nearest`.
 
     A hole seen at a tilt shows the table through a lens-shaped opening, and in a side light that is in the
     hole's shadow; at the working image's ~0.5 MP, blurred, a 25 x 40 px lens (a 4 mm hole at 0.1 mm/px,
     fresh benchmark photo 8080/20) is a few pixels whose colour is half the part's, and the hole is filled
     as a speck. Around each group of the part's working pixels whose chromaticity is not surely the part's
     (within 6 spreads of a background colour, or half as far from one as the part's pixels are) and at
-    least 3 px inside its outline (at most ``RESCUE_MAX_WINDOWS`` groups, the largest), the photo is looked at
-    again at ``RESCUE_ZOOM`` times the working resolution with the same test (:func:`_seen_through`). A
-    region found there that is at least ``min_hole_px`` (full-resolution pixels), does not reach the part's
-    outline and at least doubles a hole already there (so that holes the working image found keep their
-    masks) is opened.
+    least 3 px inside its outline (at most ``RESCUE_MAX_WINDOWS`` groups, the largest), the photo itself is
+    looked at again with the same test (:func:`_seen_through`). A region found there that is at least
+    ``RESCUE_MIN_SHARE`` of ``min_hole_px``, does not reach the part's outline and at least doubles a hole
+    already there (so that holes the working image found keep their masks) is opened. Benchmark photo
+    9090/5 (a 4.2 mm hole in a 7.9 mm plate seen at 16 degrees: a lens 8 px wide, 199 px of the opening's
+    1263) was missed at 1.5 times the working resolution (9 px found) and at full resolution with the
+    whole ``min_hole_px`` (108 of 159 px found).
     """
     import cv2
 
@@ -402,31 +407,30 @@ def _open_small_seen_through(image: np.ndarray, full: np.ndarray, fg: np.ndarray
     interior = (fg == 0) & ~exterior
     near_outline = cv2.dilate(exterior.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
     body = fg.astype(bool) & ~near_outline
+    none = np.zeros(full.shape, bool)
     if not body.any():
-        return full
+        return full, none
     # not surely the part's colour: within 6 spreads of a background colour, or half as far from one as
     # the part's pixels are (a background without texture has tiny spreads)
     suspect = body & ((dist <= 6.0) | (dist_abs <= 0.5 * float(np.median(dist_abs[body]))))
     if not suspect.any():
-        return full
+        return full, none
     count, _, stats, _ = cv2.connectedComponentsWithStats(
         cv2.dilate((suspect | interior).astype(np.uint8), np.ones((3, 3), np.uint8)), connectivity=8)
     groups = sorted(range(1, count), key=lambda k: -int(stats[k, cv2.CC_STAT_AREA]))[:RESCUE_MAX_WINDOWS]
-    zoom = min(1.0, RESCUE_ZOOM * scale)
     h, w = full.shape
-    out = full
+    out, opened_all = full, none
     for k in groups:
         gx, gy, gw, gh = (int(v) for v in stats[k, :4])
         # the window in full-resolution pixels, with a margin of 4 working pixels of the part around it
         x0, y0 = max(0, int((gx - 4) / scale)), max(0, int((gy - 4) / scale))
         x1, y1 = min(w, int((gx + gw + 4) / scale) + 1), min(h, int((gy + gh + 4) / scale) + 1)
-        size = (max(8, round((x1 - x0) * zoom)), max(8, round((y1 - y0) * zoom)))
-        window = cv2.resize(image[y0:y1, x0:x1], size, interpolation=cv2.INTER_AREA)
-        chroma = log_chromaticity(window, blur_sigma_px=1.0)
+        size = (x1 - x0, y1 - y0)
+        chroma = log_chromaticity(image[y0:y1, x0:x1], blur_sigma_px=1.0)
         if chroma is None:  # a grey photo: never here, the caller's test needed colour
             break
         wdist, wdist_abs = _nearest(chroma, centres, spread)
-        part = cv2.resize(full[y0:y1, x0:x1].astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+        part = full[y0:y1, x0:x1].astype(np.uint8)
         outside = cv2.resize(exterior[max(0, gy - 4):gy + gh + 4, max(0, gx - 4):gx + gw + 4].astype(np.uint8),
                              size, interpolation=cv2.INTER_NEAREST).astype(bool)
         holes = (part == 0) & ~outside
@@ -436,15 +440,15 @@ def _open_small_seen_through(image: np.ndarray, full: np.ndarray, fg: np.ndarray
         touching = np.bincount(found.ravel(), weights=reach.ravel(), minlength=n)
         existing = np.bincount(found.ravel(), weights=holes.ravel(), minlength=n)
         area = found_stats[:, cv2.CC_STAT_AREA].astype(np.float64)
-        new = [j for j in range(1, n) if touching[j] == 0 and area[j] / zoom**2 >= min_hole_px
+        new = [j for j in range(1, n) if touching[j] == 0 and area[j] >= RESCUE_MIN_SHARE * min_hole_px
                and existing[j] < 0.5 * area[j]]
         if new:
-            opened = cv2.resize(np.isin(found, new).astype(np.uint8), (x1 - x0, y1 - y0),
-                                interpolation=cv2.INTER_NEAREST).astype(bool)
+            opened = np.isin(found, new)
             if out is full:
-                out = full.copy()
+                out, opened_all = full.copy(), none.copy()
             out[y0:y1, x0:x1] &= ~opened
-    return out
+            opened_all[y0:y1, x0:x1] |= opened
+    return out, opened_all
 
 
 def _grabcut_box(probable_fg: np.ndarray, margin: int) -> tuple[int, int, int, int]:
@@ -532,8 +536,10 @@ def _filled_inside(mask: np.ndarray, polygons: tuple[np.ndarray, ...] | list[np.
     return out
 
 
-def _fill_small_holes(mask: np.ndarray, min_hole_px: int, bbox_px: tuple[int, int, int, int]) -> np.ndarray:
-    """``mask`` (one part, inside ``bbox_px`` = x, y, w, h) with its holes under ``min_hole_px`` pixels filled.
+def _fill_small_holes(mask: np.ndarray, min_hole_px: int, bbox_px: tuple[int, int, int, int],
+                      keep: np.ndarray | None = None) -> np.ndarray:
+    """``mask`` (one part, inside ``bbox_px`` = x, y, w, h) with its holes under ``min_hole_px`` pixels filled,
+    but for those holding a pixel of ``keep`` (H, W) bool (the table seen through them, found in the photo).
 
     The holes are looked for in the part's box with a background border of 1 px around it: the
     background outside the part is then the one region touching the border, as in the whole photo.
@@ -550,5 +556,7 @@ def _fill_small_holes(mask: np.ndarray, min_hole_px: int, bbox_px: tuple[int, in
         kx, ky, kw, kh, area = stats[k]
         touches = kx == 0 or ky == 0 or kx + kw == w or ky + kh == h
         if not touches and area < min_hole_px:
-            box[labels[1:-1, 1:-1] == k] = True
+            region = labels[1:-1, 1:-1] == k
+            if keep is None or not keep[y:y + bh, x:x + bw][region].any():
+                box[region] = True
     return out
