@@ -206,7 +206,7 @@ def test_a_dark_walls_foot_placed_by_colour_beside_its_shadow_is_read_on_the_cre
     10 points, 9 are placed by colour on the foot and 1 on the shadow's edge. The points placed by colour,
     all left out before, are kept and read on the crease (a sharp step one wall inside them); the points
     on the shadow's edge, read at the foot 5 px out before, are left out (the crease lies deeper than one
-    wall inside them). Fresh benchmark photo 6060/29: height +1.14 % before, +0.002 % now."""
+    wall inside them). Benchmark seed 6060, photo 29: height +1.14 % before, +0.002 % now."""
     mapping = _mapping((0.0, 200.0))
     pts, nrm = _outline_in_view(mapping)
     wall = np.sum(parallax_px(pts, mapping, THICKNESS) * nrm, axis=1)

@@ -165,7 +165,7 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     A dark wall beside a shadow as dark (a light beside the camera) shows its foot only in colour: a point
     placed there by colour, with no step of its own and the crease's step one wall inside, is read on the
     crease; a point found by luminance with a step at least ``DEEPER_STEP_SHARE`` of its own more than one
-    wall inside is the shadow's outer edge, and is left out (fresh benchmark photo 6060/29, a 5.4 px wall
+    wall inside is the shadow's outer edge, and is left out (benchmark seed 6060, photo 29: a 5.4 px wall
     beside a 5 px shadow: its side was read from the few points on the shadow's edge, height +1.14 %;
     +0.002 % now). The wall's
     width is the parallax across the side's own direction (:func:`~asbuilt.profile.outline.ring_normals`):
