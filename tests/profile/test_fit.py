@@ -211,6 +211,29 @@ def test_rectangle_never_reaches_beyond_the_located_edge() -> None:
     assert abs(r["width_mm"] - 40.0) < 1e-6
 
 
+def test_one_or_two_points_standing_out_alone_do_not_set_a_side(rng: np.random.Generator) -> None:
+    """A 40 x 20 mm plate whose top and right sides were located with 1.2 px of noise (placed by colour),
+    so that no straight edge stands out under strays there, with one point 8 px out on the top side and
+    two 7 px out on the right side, beyond the 6 px band within which a side moves onto its edge: those
+    points moved the sides out before (height +0.23-0.28 mm, width +0.13-0.17 mm over 5 noise seeds;
+    benchmark seed 7070's photo 4 has such points, and so had its photo 5 with its edge points placed by
+    colour located otherwise); now the rectangle is the one without them."""
+    from asbuilt.profile.dimensions import _min_rect
+
+    px = 0.1
+    s = np.linspace(0, 1, 400, endpoint=False)[:, None]
+    a, b, c, d = np.array([0, 0.0]), np.array([40.0, 0]), np.array([40.0, 20]), np.array([0, 20.0])
+    edge = np.vstack([a + s * (b - a), b + s[::2] * (c - b), c + s * (d - c), d + s[::2] * (a - d)])
+    noisy = (edge[:, 1] > 19.99) | (edge[:, 0] > 39.99)
+    edge += rng.normal(0, 0.01, edge.shape) + np.where(noisy[:, None], rng.normal(0, 1.2 * px, edge.shape), 0.0)
+    strays = edge.copy()
+    strays[700, 1] = 20.0 + 8 * px  # the top side
+    strays[[500, 501], 0] = 40.0 + 7 * px  # the right side
+    r, clean = _min_rect(strays, strays, band_mm=6 * px), _min_rect(edge, edge, band_mm=6 * px)
+    assert abs(clean["height_mm"] - 20.0) < 0.03 and abs(clean["width_mm"] - 40.0) < 0.03
+    assert abs(r["height_mm"] - clean["height_mm"]) < 0.02 and abs(r["width_mm"] - clean["width_mm"]) < 0.03
+
+
 def test_a_short_straight_edge_places_its_side_over_a_few_stray_points(rng: np.random.Generator) -> None:
     """An L bracket (100 x 60 mm, its arm 22 mm wide) whose arm's end, the only edge on the top side of
     its rectangle, carries 5 points located 1.3 px out: the side sits on that edge, not on the stray points

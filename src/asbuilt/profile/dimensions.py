@@ -102,6 +102,7 @@ class MeasuredObject:
         return [p.shape for p in self.primitives], [[p.shape for p in h.primitives] for h in self.holes]
 
 
+MIN_SIDE_POINTS = 3  # a rectangle's side reaches no farther out than its this-many-th outermost edge point
 SNAP_DEG = 1.0  # the rectangle turns onto a long straight edge this close to one of its sides ...
 SNAP_SHARE = 0.3  # ... at least this share of the side long
 
@@ -149,11 +150,14 @@ def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm
     their median distance (taken again over the points within a third of the band of it); elsewhere (an
     arc's apex, a corner, a feature standing out by more than the band) the outermost point sets it. No
     side lies more than ``band_mm / 12`` (half a pixel at the band of 6 px that is used) beyond the
-    outermost edge point. A fifth of the side is enough: the end of an L bracket's arm spans a fifth
-    to a third of the rectangle's side, and left to its outermost point it was set by one located a
-    pixel out (+0.38 % on a benchmark photo). Where the outermost points are strays spread up to three
-    bands out over a straight edge that holds 40 % of the side's points, the side starts from that edge
-    (:func:`_edge_under_strays`).
+    ``MIN_SIDE_POINTS``-th outermost edge point: one or two points located alone a few pixels out are
+    strays, and a corner, a tab or an apex holds more (a single point 4 px out set a side of benchmark
+    seed 7070's photo 5, width +1.03 %, when its edge points placed by colour were located otherwise;
+    photo 4 came out +0.235 %, +0.077 % now). A fifth of the side is enough: the end of an L bracket's
+    arm spans a fifth to a third of the rectangle's side, and left to its outermost point it was set by
+    one located a pixel out (+0.38 % on a benchmark photo). Where the outermost points are strays spread
+    up to three bands out over a straight edge that holds 40 % of the side's points, the side starts from
+    that edge (:func:`_edge_under_strays`).
 
     ``edges`` are the straight edges' own directions and lengths (:func:`_edge_directions`): the
     rectangle turns onto the longest of them within ``SNAP_DEG`` of one of its sides and at least
@@ -265,8 +269,11 @@ def _sides_on_edges(rect: np.ndarray, edge_points: np.ndarray, band_mm: float, m
         depth = sign * q[:, axis]  # distance outwards along this side's normal
         along = q[:, 1 - axis]
         # the fitted profile's junctions may reach beyond every located edge point (short noisy lines
-        # meeting far out); the part does not: no side lies beyond them by more than half a pixel
-        outer = min(sign * bounds[k], float(depth.max()) + band_mm / 12.0)
+        # meeting far out); the part does not: no side lies beyond them by more than half a pixel, and
+        # one or two points standing out alone are strays, not the part's edge
+        third = float(np.partition(depth, -MIN_SIDE_POINTS)[-MIN_SIDE_POINTS]) if len(depth) >= MIN_SIDE_POINTS \
+            else float(depth.max())
+        outer = min(sign * bounds[k], third + band_mm / 12.0)
         side_len = bounds[3 - 2 * axis] - bounds[2 - 2 * axis]
         edge_level = _edge_under_strays(depth, outer, band_mm, side_len / spacing)
         if edge_level is not None:
