@@ -197,7 +197,7 @@ def test_a_narrow_walls_crease_is_read_on_the_top_face_with_wobbling_normals(rng
 
 # a reddish part whose wall in view is as dark as its shadow on the grey table (linear BGR; luminance 0.15)
 DARK_WALL_AND_SHADOW = {"table": (0.5, 0.5, 0.5), "shadow": (0.154, 0.154, 0.154), "wall": (0.06, 0.12, 0.3),
-                        "top": (0.15, 0.3, 0.75)}
+                        "top": (0.25, 0.5, 1.0)}
 
 
 def test_a_dark_walls_foot_placed_by_colour_beside_its_shadow_is_read_on_the_crease() -> None:

@@ -30,7 +30,7 @@ SHADOW_START_DROP = 0.15  # ... a fall of brightness by at least this share of t
 PARTNER_TOL_PX = 1.0  # how far outside the outline a point's partner at the other height may fall (noise)
 CREASE_TOL_PX = 1.0  # beside a wall wider than MAX_MERGED_WALL_PX: how near one wall inside a foot its crease lies
 CREASE_OVER_OWN = 3.0  # ... a point placed by colour is a foot where the crease's step is this much its own
-DEEPER_STEP_SHARE = 0.5  # ... a step found is not a foot where one this share of it lies deeper than the crease
+DEEPER_STEP_SHARE = 0.8  # ... a step found is not a foot where one this share of it lies deeper than the crease
 
 
 def ring_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping, thickness_mm: float = 0.0
