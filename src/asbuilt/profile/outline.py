@@ -421,6 +421,14 @@ def step_inside_dark_band(linear: np.ndarray, points: np.ndarray, normals: np.nd
     return out
 
 
+def _change_across(profiles: np.ndarray, half: int) -> np.ndarray:
+    """(N, S) ``|profile[s + half] - profile[s - half]|`` of each row (the change of brightness across a
+    sample), 0 within ``half`` samples of the ends."""
+    change = np.zeros_like(profiles)
+    change[:, half:-half] = np.abs(profiles[:, 2 * half:] - profiles[:, :-2 * half])
+    return change
+
+
 def is_crease_of_wall(linear: np.ndarray, points: np.ndarray, normals: np.ndarray, wall_px: np.ndarray, *,
                       tol_px: float = 1.0, foot_share: float = 0.3, crease_share: float = 0.25,
                       wall_colour_share: float = 0.45, min_sin: float = 0.1) -> np.ndarray:
@@ -453,8 +461,7 @@ def is_crease_of_wall(linear: np.ndarray, points: np.ndarray, normals: np.ndarra
         prof = colour @ _LUMA_BGR
     else:
         prof = normal_profiles(np.asarray(linear, dtype=np.float32), pts, normals, offsets)
-    change = np.zeros_like(prof)
-    change[:, m:-m] = np.abs(prof[:, 2 * m:] - prof[:, :-2 * m])
+    change = _change_across(prof, m)
     largest = np.maximum(change.max(axis=1), 1e-12)
     rel = offsets[None, :] - wall[:, None]  # (N, S): offset from the foot's place if the point is the crease
     foot = np.where(np.abs(rel) <= tol_px, change, 0.0).max(axis=1)
@@ -505,8 +512,7 @@ def strongest_step_inside(linear: np.ndarray, points: np.ndarray, normals: np.nd
     offsets = np.arange(-(float(wall.max()) + extra_px + 1.5), 3.0 + step / 2, step)
     lum = linear @ _LUMA_BGR.astype(np.float32) if linear.ndim == 3 else linear
     prof = normal_profiles(np.asarray(lum, dtype=np.float32), pts, normals, offsets)
-    change = np.zeros_like(prof)
-    change[:, m:-m] = np.abs(prof[:, 2 * m:] - prof[:, :-2 * m])
+    change = _change_across(prof, m)
     searched = (offsets[None, :] <= -1.5) & (offsets[None, :] >= -(wall[:, None] + extra_px))
     inside = np.where(searched, change, -1.0)
     rows = np.arange(len(pts))
