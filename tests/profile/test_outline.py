@@ -125,3 +125,65 @@ def test_points_placed_by_colour_beyond_their_neighbours_are_left_out(monkeypatc
     assert not ok[[40, 41, 42]].any()
     assert ok[[100, 101, 160, 161, 162]].all() and ok.sum() == n - 3
 
+
+
+def _part_with_sliver(rng: np.random.Generator, *, sliver_px: float, jpeg: bool = False
+                      ) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float, float]]:
+    """A grey part on a brown table with a shadow sliver (the table's colour, 0.4x as bright) ``sliver_px``
+    wide beyond its right edge (the shadow of a hidden wall), blurred 1.2 px, with noise in each channel
+    (PNG-like; ``jpeg``: stored as a 4:2:0 JPEG). Returns ``(image, mask, (x0, x1, y0, y1))``."""
+    import cv2
+
+    h, w, k = 160, 200, 8
+    x0, x1, y0, y1 = 50.3, 150.6, 40.2, 120.7
+    yy, xx = np.mgrid[0:h * k, 0:w * k]
+    gx, gy = (xx + 0.5) / k - 0.5, (yy + 0.5) / k - 0.5
+    part = (gx > x0) & (gx < x1) & (gy > y0) & (gy < y1)
+    sliver = ~part & (gx < x1 + sliver_px) & (gx > x0) & (gy > y0) & (gy < y1)
+    table, metal = np.array([0.18, 0.27, 0.35]), np.array([0.39, 0.38, 0.37])  # linear BGR
+    lin = np.where(part[..., None], metal, np.where(sliver[..., None], 0.4 * table, table))
+    lin = cv2.resize(lin, (w, h), interpolation=cv2.INTER_AREA)
+    lin = cv2.GaussianBlur(lin, (0, 0), 1.2) + rng.normal(0, 0.004, (h, w, 3))
+    image = np.clip(np.rint(255 * np.clip(lin, 0, 1) ** (1 / 2.2)), 0, 255).astype(np.uint8)
+    if jpeg:
+        image = cv2.imdecode(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])[1], cv2.IMREAD_COLOR)
+    mask = np.zeros((h, w), bool)
+    mask[round(y0) + 1:round(y1), round(x0) + 1:round(x1)] = True
+    return image, mask, (x0, x1, y0, y1)
+
+
+def test_a_shadow_sliver_beside_an_edge_does_not_move_it_in_a_full_colour_photo(rng: np.random.Generator) -> None:
+    """A shadow sliver under a pixel wide beyond an edge, once blurred, is no step of its own: it darkens the
+    luminance just outside and moves its half level inwards. Located on the channel blind to the table's
+    colour, the edge stays where it is (benchmark photo 3030/6: height -0.19 -> -0.03 %)."""
+    from asbuilt.profile.outline import colour_at_full_resolution, linear_channels, refine_outline
+
+    image, mask, (x0, x1, y0, y1) = _part_with_sliver(rng, sliver_px=0.8)
+    assert colour_at_full_resolution(image)
+    (outer, _), = trace_regions(mask)
+
+    def edges(full_colour: bool) -> tuple[float, float]:
+        pts, _, ok, _ = refine_outline(linear_channels(image), outer, inside_mask=mask, search_px=6,
+                                       full_colour=full_colour)
+        p = pts[ok]
+        right = p[(np.abs(p[:, 0] - x1) < 4) & (p[:, 1] > y0 + 6) & (p[:, 1] < y1 - 6), 0]
+        left = p[(np.abs(p[:, 0] - x0) < 4) & (p[:, 1] > y0 + 6) & (p[:, 1] < y1 - 6), 0]
+        assert len(right) > 50 and len(left) > 50
+        return float(np.median(right)) - x1, float(np.median(left)) - x0
+
+    luminance_right, luminance_left = edges(False)
+    blind_right, blind_left = edges(True)
+    assert luminance_right < -0.25  # the defect: read inwards by the sliver
+    assert abs(blind_right) < 0.1
+    assert abs(blind_left - luminance_left) < 0.05  # no sliver: both channels agree
+
+
+def test_colour_at_full_resolution_tells_a_png_from_a_half_resolution_jpeg(rng: np.random.Generator) -> None:
+    from asbuilt.profile.outline import colour_at_full_resolution
+
+    png, _, _ = _part_with_sliver(rng, sliver_px=0.8)
+    jpeg, _, _ = _part_with_sliver(rng, sliver_px=0.8, jpeg=True)
+    assert colour_at_full_resolution(png)
+    assert not colour_at_full_resolution(jpeg)
+    assert not colour_at_full_resolution(np.repeat(png[..., 1:2], 3, axis=2))  # grey: no colour at all
+    assert not colour_at_full_resolution(png[..., 1])

@@ -167,7 +167,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
                   search_px: float | None = None, image: np.ndarray | None = None) -> PhotoMeasurement:
     """Measure every part in one photo (see the module notes). ``image`` skips reading ``path``."""
     from asbuilt.profile.dimensions import HoleEdge, measure_profile
-    from asbuilt.profile.outline import linear_channels, subpixel_rings, trace_regions
+    from asbuilt.profile.outline import colour_at_full_resolution, linear_channels, subpixel_rings, trace_regions
     from asbuilt.profile.rectify import hole_to_mm, outline_to_mm
     from asbuilt.segment.image import check_image_quality, segment_parts
 
@@ -195,6 +195,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
         warnings.append("no --thickness: the outline is taken in the reference plane (a part of thickness t "
                         "reads larger by about t / camera height); no solid is written")
     linear = linear_channels(image)
+    full_colour = colour_at_full_resolution(image)
     h, w = image.shape[:2]
     work_px = math.sqrt(h * w / 500_000.0)  # full-resolution pixels per pixel of the segmentation's image
     if search_px is None:
@@ -205,7 +206,7 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
     for part in parts:
         for outer, holes in trace_regions(part.mask):
             o, hs = subpixel_rings(linear, part.mask, outer, holes, search_px=search_px,
-                                   smooth_px=max(1.5, work_px))
+                                   smooth_px=max(1.5, work_px), full_colour=full_colour)
             if len(o.points_px) < 16:
                 continue
             mm, _, kept = outline_to_mm(linear, o.points_px, o.normals, ref.mapping, t, by_colour=o.by_colour)

@@ -17,7 +17,9 @@ A part's outline (:func:`refine_outline`, what :func:`subpixel_rings` uses) may 
 along one normal: the part's edge, a cast shadow's edge beyond it, a visible wall's foot, a hole's
 far wall. There the log-chromaticity (:func:`log_chromaticity`) tells where the material ends (a
 shadow keeps the background's chromaticity, a wall the part's), and the sharp luminance step at that
-place is the edge, located by the half level between its own neighbourhoods (:func:`_part_edges`).
+place is the edge, located by the half level between its own neighbourhoods (:func:`_part_edges`);
+where the photo's colour is at full resolution, on a channel blind to the background's colour
+(:func:`_blind_to_outside`), so that a shadow sliver beyond the edge does not move it.
 
 Points whose contrast is too low or whose edge lies at the end of the search window are flagged.
 """
@@ -29,10 +31,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["EDGE_BIAS_PX", "Ring", "edge_points_along", "edge_sigma_px", "is_crease_of_wall", "linear_channels",
-           "linear_gray", "log_chromaticity", "longest_gap", "normal_profiles", "part_colour_ends_inside",
-           "refine_outline", "refine_ring", "ring_normals", "shadow_starts_inside", "step_inside_dark_band",
-           "strongest_step_inside", "subpixel_rings", "trace_regions"]
+__all__ = ["EDGE_BIAS_PX", "Ring", "colour_at_full_resolution", "edge_points_along", "edge_sigma_px",
+           "is_crease_of_wall", "linear_channels", "linear_gray", "log_chromaticity", "longest_gap",
+           "normal_profiles", "part_colour_ends_inside", "refine_outline", "refine_ring", "ring_normals",
+           "shadow_starts_inside", "step_inside_dark_band", "strongest_step_inside", "subpixel_rings",
+           "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 _LUMA_BGR = np.array([0.0722, 0.7152, 0.2126])  # Rec. 709 luminance weights of linear B, G, R
@@ -45,6 +48,38 @@ EDGE_BIAS_PX = 0.12
 #: of its ring neighbours within ``COLOUR_RUN_HALF`` points is left out (see :func:`refine_outline`)
 COLOUR_BEYOND_PX = 1.0
 COLOUR_RUN_HALF = 12
+#: the channel blind to the background's brightness is used where its weights' norm is at most this many
+#: times the luminance weights' (see :func:`_blind_to_outside`)
+MAX_BLIND_GAIN = 4.0
+#: a photo's colour is taken to be at full resolution when its colour difference B - R varies from pixel
+#: to pixel at least this share as much as its luminance (about 2 for independent noise per channel, at
+#: most 0.23 on JPEGs storing colour at half resolution; see :func:`colour_at_full_resolution`)
+FULL_COLOUR_MIN_RATIO = 1.0
+
+
+def colour_at_full_resolution(image: np.ndarray, *, crop_px: int = 512) -> bool:
+    """Does the photo (H, W, 3) hold its colour at full resolution, pixel by pixel (PNG, TIFF, JPEG 4:4:4)?
+
+    A JPEG usually stores colour at half resolution (4:2:0) and a camera may smooth it: colour then
+    changes only over several pixels, and an edge located on a colour channel is blurred and shifted by
+    its blocks. Measured on the central ``crop_px`` square: the median absolute difference between the
+    colour difference B - R and its Gaussian blur (1 px), over the same for luminance. Sensor noise
+    independent in each channel gives about 2; the JPEG benchmark photos (quality 75-95, 4:2:0) give at
+    most 0.23. A noiseless or grey image gives False.
+    """
+    if image.ndim != 3 or image.shape[2] < 3:
+        return False
+    import cv2
+
+    h, w = image.shape[:2]
+    y0, x0 = max(0, (h - crop_px) // 2), max(0, (w - crop_px) // 2)
+    crop = np.asarray(image[y0:y0 + crop_px, x0:x0 + crop_px, :3], dtype=np.float32)
+
+    def detail(channel: np.ndarray) -> float:
+        return float(np.median(np.abs(channel - cv2.GaussianBlur(channel, (0, 0), 1.0))))
+
+    luma = detail(crop @ np.array([0.114, 0.587, 0.299], np.float32))
+    return luma > 0.0 and detail(crop[..., 0] - crop[..., 2]) >= FULL_COLOUR_MIN_RATIO * luma
 
 
 def _lut() -> np.ndarray:
@@ -295,8 +330,8 @@ def _half_level(profile: np.ndarray, rows: np.ndarray, idx: np.ndarray, half: np
 
 
 def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *,
-                colour_profiles: np.ndarray | None = None, min_share: float = 0.15, reach_px: float = 2.5
-                ) -> tuple[np.ndarray, np.ndarray]:
+                colour_profiles: np.ndarray | None = None, min_share: float = 0.15, reach_px: float = 2.5,
+                full_colour: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """The part's edge on each luminance profile (N, S), inside -> outside: ``(shift (N,) px, NaN where none,
     by_colour (N,) bool)``.
 
@@ -312,7 +347,9 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
     shadow); ``by_colour`` flags those rows. That place is only as sharp as the photo's colour: a JPEG
     stores colour at half resolution in 16 px blocks, and on dark material the colour can end pixels
     away from the luminance edge (see :func:`asbuilt.profile.rectify.outline_to_mm`). Elsewhere (grey on grey) the edge
-    is the step nearest the window's centre (the mask).
+    is the step nearest the window's centre (the mask). With ``full_colour`` (the photo's colour is at
+    full resolution, :func:`colour_at_full_resolution`) a step between two colours is located on the
+    channel blind to the outer one (:func:`_blind_to_outside`) instead of luminance.
     """
     n, s = profile.shape
     step = float(offsets[1] - offsets[0])
@@ -343,7 +380,11 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
         pick = np.flatnonzero(np.isfinite(score) & (score == best[rows]))
         _, first = np.unique(rows[pick], return_index=True)
         pick = pick[first]
-        pos = _half_level(profile, rows[pick], idx[pick], half[pick], stretch=max(1, round(0.5 / step)))
+        located = profile
+        if colour_profiles is not None and full_colour:
+            located = _blind_to_outside(profile, colour_profiles, rows[pick], idx[pick], half[pick],
+                                        max(1, round(0.5 / step)), max(2, round(1.5 / step)), informative)
+        pos = _half_level(located, rows[pick], idx[pick], half[pick], stretch=max(1, round(0.5 / step)))
         shift[rows[pick]] = offsets[0] + pos * step
     if colour_profiles is not None:
         left = np.flatnonzero(np.isnan(shift) & informative)
@@ -353,6 +394,53 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
             shift[left] = offsets[0] + _nearest_crossing(u, 0.5, np.full(left.size, centre)) * step
             by_colour[left] = np.isfinite(shift[left])
     return shift, by_colour
+
+
+def _blind_channel(part: np.ndarray, background: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, the weights ``w`` (K, 3) with ``w · background = 0`` and ``w · (part - background) = luma ·
+    (part - background)`` for linear colours (K, 3), and their norm over the luminance weights' (K,)
+    (NaN where the two colours are alike)."""
+    across = part - background
+    across = across / np.maximum(np.linalg.norm(across, axis=1, keepdims=True), 1e-12)
+    # the background's colour apart from the part's difference to it: the one direction left to cancel it in
+    q = background - np.sum(background * across, axis=1, keepdims=True) * across
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = _LUMA_BGR[None, :] - (background @ _LUMA_BGR / np.sum(q * background, axis=1))[:, None] * q
+    return w, np.linalg.norm(w, axis=1) / np.linalg.norm(_LUMA_BGR)
+
+
+def _blind_to_outside(profile: np.ndarray, colour_profiles: np.ndarray, rows: np.ndarray, idx: np.ndarray,
+                      half: np.ndarray, stretch: int, plateau: int, informative: np.ndarray) -> np.ndarray:
+    """The luminance profiles (N, S) with the ``rows`` of chosen steps replaced by a channel blind to the
+    colour beyond the step.
+
+    Beyond a part's edge lies the background (the table), lit or in shadow: its brightness changes, not its
+    colour. A shadow sliver beside a hidden wall, under a pixel wide, is no step of its own once blurred:
+    it darkens the luminance just outside the edge and moves its half level inwards by ~0.45 px
+    (benchmark photo 3030/6, two lights: height -0.19 %). The channel ``w`` with ``w · outer = 0`` and
+    ``w · (inner - outer) = luma · (inner - outer)`` (:func:`_blind_channel`) does not see the outer
+    colour's brightness at all and sees the step as luminance does. ``inner`` and ``outer`` are the linear
+    colours at the step's two levels (``half`` samples either side of its peak ``idx``, over ``stretch + 1``
+    samples, as :func:`_half_level` takes them), averaged over ``±8`` ring neighbours.
+
+    A row keeps luminance where ``w`` is over ``MAX_BLIND_GAIN`` times the luminance weights' norm (its
+    noise would outweigh the bias it removes) for these two colours or for the profile's end plateaus
+    (``plateau`` samples: the part and the background), or where the row is not ``informative``
+    (:func:`_material_axis`). The second test matters in grey scenes: there the two levels of a step can
+    differ in colour by noise alone (8080/10, a grey part on a white table: +0.03 -> +0.18 % without it).
+    """
+    out = profile.copy()
+    s = profile.shape[1]
+    smooth = _smooth_rows(colour_profiles, 8)
+    reach = np.arange(stretch + 1)[None, :]
+    inner = smooth[rows[:, None], np.clip((idx - half)[:, None] - reach, 0, s - 1)].mean(axis=1)
+    outer = smooth[rows[:, None], np.clip((idx + half)[:, None] + reach, 0, s - 1)].mean(axis=1)
+    w, gain = _blind_channel(inner, outer)
+    _, scene_gain = _blind_channel(smooth[rows, :plateau].mean(axis=1), smooth[rows, -plateau:].mean(axis=1))
+    with np.errstate(invalid="ignore"):
+        use = (gain <= MAX_BLIND_GAIN) & (scene_gain <= MAX_BLIND_GAIN) & informative[rows]
+    out[rows[use]] = np.einsum("ksc,kc->ks", colour_profiles[rows[use]], w[use])
+    return out
 
 
 def _running_median(shift: np.ndarray, ok: np.ndarray, half: int) -> np.ndarray:
@@ -695,8 +783,8 @@ def refine_ring(channel: np.ndarray, contour_px: np.ndarray, *, outward_is_brigh
 
 def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: np.ndarray | None = None,
                    search_px: float = 6.0, min_contrast: float = 0.01, smooth_px: float = 1.5,
-                   spacing_px: float = 1.0, colour_beyond_px: float | None = COLOUR_BEYOND_PX
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   spacing_px: float = 1.0, colour_beyond_px: float | None = COLOUR_BEYOND_PX,
+                   full_colour: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Move a part's (or a hole's) mask boundary onto the part's own edge, past shadows and walls.
 
     Each normal is sampled over ``±search_px`` (the mask's error) on the linear colour channels; the
@@ -727,6 +815,9 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
         about the size of the mask's pixels when it was computed on a reduced image.
     colour_beyond_px : float or None
         How far (px) a point placed by colour may lie beyond its neighbours' median; None: any distance.
+    full_colour : bool
+        The photo's colour is at full resolution (:func:`colour_at_full_resolution`): steps between two
+        colours are located on a channel blind to the background's brightness (see :func:`_part_edges`).
 
     Returns
     -------
@@ -745,7 +836,7 @@ def refine_outline(linear: np.ndarray, contour_px: np.ndarray, *, inside_mask: n
     if linear.ndim == 3:
         colour = normal_profiles(linear[..., :3], pts, nrm, offsets)
         gray = colour @ _LUMA_BGR
-        shift, by_colour = _part_edges(gray, offsets, min_contrast, colour_profiles=colour)
+        shift, by_colour = _part_edges(gray, offsets, min_contrast, colour_profiles=colour, full_colour=full_colour)
     else:
         shift, by_colour = _part_edges(normal_profiles(linear, pts, nrm, offsets), offsets, min_contrast)
     ok = np.isfinite(shift) & (shift > offsets[0] + 1.0) & (shift < offsets[-1] - 1.0)
@@ -841,10 +932,16 @@ def longest_gap(ok: np.ndarray) -> float:
 
 def subpixel_rings(linear: np.ndarray, region_mask: np.ndarray, outer: np.ndarray, holes: list[np.ndarray], *,
                    search_px: float = 6.0, min_contrast: float = 0.01, smooth_px: float = 1.5,
-                   min_hole_edge_share: float = 0.4, max_hole_gap: float = 1.0 / 3.0) -> tuple[Ring, list[Ring]]:
+                   min_hole_edge_share: float = 0.4, max_hole_gap: float = 1.0 / 3.0, full_colour: bool = False
+                   ) -> tuple[Ring, list[Ring]]:
     """Refine one region's outer contour and its holes (outward = away from the material) with
     :func:`refine_outline` on the linear image (H, W, 3); only the points where the part's edge was
     found are kept.
+
+    ``full_colour`` (the photo's colour is at full resolution) applies to the outer contour only. On the
+    holes of the 10 benchmark seeds' photos with full-resolution colour it made the median diameter error
+    worse (0.0158 -> 0.0185 mm over the 255 holes it changed) and biased them smaller (mean -0.006 ->
+    -0.014 mm): a hole shows the table only through its opening, beside its own walls.
 
     A hole of the mask is a hole of the part only where a sharp edge closes around it: holes whose edge
     is found at under ``min_hole_edge_share`` of their samples, or that lack it over a run longer than
@@ -855,7 +952,8 @@ def subpixel_rings(linear: np.ndarray, region_mask: np.ndarray, outer: np.ndarra
     def one(contour: np.ndarray, is_hole: bool) -> tuple[Ring, np.ndarray]:
         pts, nrm, ok, by_colour = refine_outline(linear, contour, inside_mask=region_mask, search_px=search_px,
                                                  colour_beyond_px=None if is_hole else COLOUR_BEYOND_PX,
-                                                 min_contrast=min_contrast, smooth_px=smooth_px)
+                                                 min_contrast=min_contrast, smooth_px=smooth_px,
+                                                 full_colour=full_colour and not is_hole)
         return Ring(pts[ok], nrm[ok], is_hole, by_colour[ok]), ok
 
     rings = [one(h, True) for h in holes]
