@@ -52,9 +52,8 @@ COLOUR_RUN_HALF = 12
 #: times the luminance weights' (see :func:`_blind_to_outside`)
 MAX_BLIND_GAIN = 4.0
 #: a photo's colour is taken to be at full resolution when its colour difference B - R varies from pixel
-#: to pixel at least this share as much as its luminance (about 2 for independent noise per channel, at
-#: most 0.23 on JPEGs storing colour at half resolution; see :func:`colour_at_full_resolution`)
-FULL_COLOUR_MIN_RATIO = 1.0
+#: to pixel at least this many times as much as its luminance (see :func:`colour_at_full_resolution`)
+FULL_COLOUR_MIN_RATIO = 1.5
 
 
 def colour_at_full_resolution(image: np.ndarray, *, crop_px: int = 512) -> bool:
@@ -63,9 +62,13 @@ def colour_at_full_resolution(image: np.ndarray, *, crop_px: int = 512) -> bool:
     A JPEG usually stores colour at half resolution (4:2:0) and a camera may smooth it: colour then
     changes only over several pixels, and an edge located on a colour channel is blurred and shifted by
     its blocks. Measured on the central ``crop_px`` square: the median absolute difference between the
-    colour difference B - R and its Gaussian blur (1 px), over the same for luminance. Sensor noise
-    independent in each channel gives about 2; the JPEG benchmark photos (quality 75-95, 4:2:0) give at
-    most 0.23. A noiseless or grey image gives False.
+    colour difference B - R and its Gaussian blur (1 px), over the same for luminance, at least
+    ``FULL_COLOUR_MIN_RATIO``. Sensor noise independent in each channel gives about 2 (the benchmark's
+    PNG photos: 1.90-2.12); its JPEG photos (quality 75-95, 4:2:0) give at most 0.25. Real photos in
+    ``../shared/data``: the JPEGs 0.05-0.07, PNGs from demosaiced colour cameras 0.5-1.3 (Middlebury
+    temple, Open3D RGB-D, graffiti), so they keep luminance: a demosaiced camera's colour is smoother
+    than its luminance, and a lens's lateral chromatic aberration can shift it by a fraction of a pixel
+    (neither is in the renderer, so the threshold leaves them out). A noiseless or grey image gives False.
     """
     if image.ndim != 3 or image.shape[2] < 3:
         return False
