@@ -127,11 +127,16 @@ def test_points_placed_by_colour_beyond_their_neighbours_are_left_out(monkeypatc
 
 
 
-def _part_with_sliver(rng: np.random.Generator, *, sliver_px: float, jpeg: bool = False
-                      ) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float, float]]:
-    """A grey part on a brown table with a shadow sliver (the table's colour, 0.4x as bright) ``sliver_px``
-    wide beyond its right edge (the shadow of a hidden wall), blurred 1.2 px, with noise in each channel
-    (PNG-like; ``jpeg``: stored as a 4:2:0 JPEG). Returns ``(image, mask, (x0, x1, y0, y1))``."""
+BROWN_TABLE, WHITE_TABLE = np.array([0.18, 0.27, 0.35]), np.array([0.80, 0.82, 0.82])  # linear BGR
+GREY_METAL = np.array([0.39, 0.38, 0.37])
+
+
+def _part_with_sliver(rng: np.random.Generator, *, sliver_px: float, jpeg: bool = False,
+                      table: np.ndarray = BROWN_TABLE, metal: np.ndarray = GREY_METAL,
+                      shade: float = 0.4) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float, float]]:
+    """A grey part on a table with a shadow sliver (the table's colour, ``shade`` times as bright)
+    ``sliver_px`` wide beyond its right edge (the shadow of a hidden wall), blurred 1.2 px, with noise in
+    each channel (PNG-like; ``jpeg``: stored as a 4:2:0 JPEG). Returns ``(image, mask, (x0, x1, y0, y1))``."""
     import cv2
 
     h, w, k = 160, 200, 8
@@ -140,8 +145,7 @@ def _part_with_sliver(rng: np.random.Generator, *, sliver_px: float, jpeg: bool 
     gx, gy = (xx + 0.5) / k - 0.5, (yy + 0.5) / k - 0.5
     part = (gx > x0) & (gx < x1) & (gy > y0) & (gy < y1)
     sliver = ~part & (gx < x1 + sliver_px) & (gx > x0) & (gy > y0) & (gy < y1)
-    table, metal = np.array([0.18, 0.27, 0.35]), np.array([0.39, 0.38, 0.37])  # linear BGR
-    lin = np.where(part[..., None], metal, np.where(sliver[..., None], 0.4 * table, table))
+    lin = np.where(part[..., None], metal, np.where(sliver[..., None], shade * table, table))
     lin = cv2.resize(lin, (w, h), interpolation=cv2.INTER_AREA)
     lin = cv2.GaussianBlur(lin, (0, 0), 1.2) + rng.normal(0, 0.004, (h, w, 3))
     image = np.clip(np.rint(255 * np.clip(lin, 0, 1) ** (1 / 2.2)), 0, 255).astype(np.uint8)
@@ -156,26 +160,45 @@ def test_a_shadow_sliver_beside_an_edge_does_not_move_it_in_a_full_colour_photo(
     """A shadow sliver under a pixel wide beyond an edge, once blurred, is no step of its own: it darkens the
     luminance just outside and moves its half level inwards. Located on the channel blind to the table's
     colour, the edge stays where it is (benchmark photo 3030/6: height -0.19 -> -0.03 %)."""
-    from asbuilt.profile.outline import colour_at_full_resolution, linear_channels, refine_outline
-
-    image, mask, (x0, x1, y0, y1) = _part_with_sliver(rng, sliver_px=0.8)
-    assert colour_at_full_resolution(image)
-    (outer, _), = trace_regions(mask)
-
-    def edges(full_colour: bool) -> tuple[float, float]:
-        pts, _, ok, _ = refine_outline(linear_channels(image), outer, inside_mask=mask, search_px=6,
-                                       full_colour=full_colour)
-        p = pts[ok]
-        right = p[(np.abs(p[:, 0] - x1) < 4) & (p[:, 1] > y0 + 6) & (p[:, 1] < y1 - 6), 0]
-        left = p[(np.abs(p[:, 0] - x0) < 4) & (p[:, 1] > y0 + 6) & (p[:, 1] < y1 - 6), 0]
-        assert len(right) > 50 and len(left) > 50
-        return float(np.median(right)) - x1, float(np.median(left)) - x0
-
-    luminance_right, luminance_left = edges(False)
-    blind_right, blind_left = edges(True)
+    image, mask, box = _part_with_sliver(rng, sliver_px=0.8)
+    luminance_right, luminance_left = _right_and_left_edges(image, mask, box, full_colour=False)
+    blind_right, blind_left = _right_and_left_edges(image, mask, box, full_colour=True)
     assert luminance_right < -0.25  # the defect: read inwards by the sliver
     assert abs(blind_right) < 0.1
     assert abs(blind_left - luminance_left) < 0.05  # no sliver: both channels agree
+
+
+def _right_and_left_edges(image: np.ndarray, mask: np.ndarray, box: tuple[float, float, float, float], *,
+                          full_colour: bool) -> tuple[float, float]:
+    """Median outward error (px) of the right and the left edge located by :func:`refine_outline`."""
+    from asbuilt.profile.outline import colour_at_full_resolution, linear_channels, refine_outline
+
+    assert colour_at_full_resolution(image)
+    x0, x1, y0, y1 = box
+    (outer, _), = trace_regions(mask)
+    pts, _, ok, _ = refine_outline(linear_channels(image), outer, inside_mask=mask, search_px=6,
+                                   full_colour=full_colour)
+    p = pts[ok]
+    right = p[(np.abs(p[:, 0] - x1) < 4) & (p[:, 1] > y0 + 6) & (p[:, 1] < y1 - 6), 0]
+    left = p[(np.abs(p[:, 0] - x0) < 4) & (p[:, 1] > y0 + 6) & (p[:, 1] < y1 - 6), 0]
+    assert len(right) > 50 and len(left) > 50
+    return float(np.median(right)) - x1, x0 - float(np.median(left))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_bright_sliver_beside_a_grey_part_on_a_white_table_is_mostly_corrected(seed: int) -> None:
+    """A grey part on a white table: the colours differ by ~2 degrees and the blind channel is ~30 times
+    noisier than luminance, so it only corrects luminance's positions where it disagrees with them by over
+    half a pixel along the edge. A sliver of the table in shadow 1.5 px wide, brighter than the part (a light
+    beside the camera, as in benchmark photo 2026/10, +0.44 %), reads the edge ~1 px out in luminance."""
+    part = np.array([0.53, 0.516, 0.51])
+    image, mask, box = _part_with_sliver(np.random.default_rng(seed), sliver_px=1.5, table=WHITE_TABLE,
+                                         metal=part, shade=0.75)
+    luminance_right, luminance_left = _right_and_left_edges(image, mask, box, full_colour=False)
+    blind_right, blind_left = _right_and_left_edges(image, mask, box, full_colour=True)
+    assert luminance_right > 0.8  # the defect
+    assert abs(blind_right) < 0.35
+    assert blind_left == luminance_left  # no sliver: luminance's positions are kept
 
 
 def test_colour_at_full_resolution_tells_a_png_from_a_half_resolution_jpeg(rng: np.random.Generator) -> None:

@@ -19,7 +19,7 @@ far wall. There the log-chromaticity (:func:`log_chromaticity`) tells where the 
 shadow keeps the background's chromaticity, a wall the part's), and the sharp luminance step at that
 place is the edge, located by the half level between its own neighbourhoods (:func:`_part_edges`);
 where the photo's colour is at full resolution, on a channel blind to the background's colour
-(:func:`_blind_to_outside`), so that a shadow sliver beyond the edge does not move it.
+(:func:`_blind_half_levels`), so that a shadow sliver beyond the edge does not move it.
 
 Points whose contrast is too low or whose edge lies at the end of the search window are flagged.
 """
@@ -49,8 +49,14 @@ EDGE_BIAS_PX = 0.12
 COLOUR_BEYOND_PX = 1.0
 COLOUR_RUN_HALF = 12
 #: the channel blind to the background's brightness is used where its weights' norm is at most this many
-#: times the luminance weights' (see :func:`_blind_to_outside`)
+#: times the luminance weights' (see :func:`_blind_half_levels`)
 MAX_BLIND_GAIN = 4.0
+#: up to this gain the channel, too noisy point by point, is read on profiles averaged over ±8 ring neighbours,
+#: and only to correct luminance's positions by its median difference to them over ``±BLIND_RUN_HALF`` ring
+#: points where that exceeds ``BLIND_MIN_BIAS_PX`` (see :func:`_blind_half_levels`)
+MAX_SMOOTHED_BLIND_GAIN = 40.0
+BLIND_RUN_HALF = 12
+BLIND_MIN_BIAS_PX = 0.5
 #: a photo's colour is taken to be at full resolution when its colour difference B - R varies from pixel
 #: to pixel at least this many times as much as its luminance (see :func:`colour_at_full_resolution`)
 FULL_COLOUR_MIN_RATIO = 1.5
@@ -352,7 +358,7 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
     away from the luminance edge (see :func:`asbuilt.profile.rectify.outline_to_mm`). Elsewhere (grey on grey) the edge
     is the step nearest the window's centre (the mask). With ``full_colour`` (the photo's colour is at
     full resolution, :func:`colour_at_full_resolution`) a step between two colours is located on the
-    channel blind to the outer one (:func:`_blind_to_outside`) instead of luminance.
+    channel blind to the outer one (:func:`_blind_half_levels`) instead of luminance.
     """
     n, s = profile.shape
     step = float(offsets[1] - offsets[0])
@@ -383,11 +389,12 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
         pick = np.flatnonzero(np.isfinite(score) & (score == best[rows]))
         _, first = np.unique(rows[pick], return_index=True)
         pick = pick[first]
-        located = profile
+        stretch = max(1, round(0.5 / step))
         if colour_profiles is not None and full_colour:
-            located = _blind_to_outside(profile, colour_profiles, rows[pick], idx[pick], half[pick],
-                                        max(1, round(0.5 / step)), max(2, round(1.5 / step)), informative)
-        pos = _half_level(located, rows[pick], idx[pick], half[pick], stretch=max(1, round(0.5 / step)))
+            pos = _blind_half_levels(profile, colour_profiles, rows[pick], idx[pick], half[pick], stretch,
+                                     max(2, round(1.5 / step)), informative, BLIND_MIN_BIAS_PX / step)
+        else:
+            pos = _half_level(profile, rows[pick], idx[pick], half[pick], stretch=stretch)
         shift[rows[pick]] = offsets[0] + pos * step
     if colour_profiles is not None:
         left = np.flatnonzero(np.isnan(shift) & informative)
@@ -412,27 +419,35 @@ def _blind_channel(part: np.ndarray, background: np.ndarray) -> tuple[np.ndarray
     return w, np.linalg.norm(w, axis=1) / np.linalg.norm(_LUMA_BGR)
 
 
-def _blind_to_outside(profile: np.ndarray, colour_profiles: np.ndarray, rows: np.ndarray, idx: np.ndarray,
-                      half: np.ndarray, stretch: int, plateau: int, informative: np.ndarray) -> np.ndarray:
-    """The luminance profiles (N, S) with the ``rows`` of chosen steps replaced by a channel blind to the
-    colour beyond the step.
+def _blind_half_levels(profile: np.ndarray, colour_profiles: np.ndarray, rows: np.ndarray, idx: np.ndarray,
+                       half: np.ndarray, stretch: int, plateau: int, informative: np.ndarray, min_bias: float
+                       ) -> np.ndarray:
+    """Sub-sample positions (K,) of the chosen steps (``rows``, peaks ``idx``, levels ``half`` samples away
+    over ``stretch + 1`` samples, as :func:`_half_level` takes them) of the luminance profiles (N, S),
+    located on a channel blind to the colour beyond each step where it can be.
 
     Beyond a part's edge lies the background (the table), lit or in shadow: its brightness changes, not its
     colour. A shadow sliver beside a hidden wall, under a pixel wide, is no step of its own once blurred:
-    it darkens the luminance just outside the edge and moves its half level inwards by ~0.45 px
-    (benchmark photo 3030/6, two lights: height -0.19 %). The channel ``w`` with ``w · outer = 0`` and
-    ``w · (inner - outer) = luma · (inner - outer)`` (:func:`_blind_channel`) does not see the outer
-    colour's brightness at all and sees the step as luminance does. ``inner`` and ``outer`` are the linear
-    colours at the step's two levels (``half`` samples either side of its peak ``idx``, over ``stretch + 1``
-    samples, as :func:`_half_level` takes them), averaged over ``±8`` ring neighbours.
+    it darkens (or, lit by ambient light beside a dark part, brightens) the luminance just outside the edge
+    and moves its half level by up to a pixel (benchmark photo 3030/6, two lights: height -0.19 %; 2026/10,
+    a light beside the camera: +0.44 %). The channel ``w`` with ``w · outer = 0`` and ``w · (inner - outer)
+    = luma · (inner - outer)`` (:func:`_blind_channel`) does not see the outer colour's brightness at all
+    and sees the step as luminance does. ``inner`` and ``outer`` are the linear colours at the step's two
+    levels, averaged over ``±8`` ring neighbours.
 
-    A row keeps luminance where ``w`` is over ``MAX_BLIND_GAIN`` times the luminance weights' norm (its
-    noise would outweigh the bias it removes) for these two colours or for the profile's end plateaus
-    (``plateau`` samples: the part and the background), or where the row is not ``informative``
-    (:func:`_material_axis`). The second test matters in grey scenes: there the two levels of a step can
-    differ in colour by noise alone (8080/10, a grey part on a white table: +0.03 -> +0.18 % without it).
+    How far ``w`` can be trusted depends on how different the two colours are: its gain (norm over the
+    luminance weights') multiplies the noise. It is taken the larger of that for ``inner``/``outer`` and
+    for the profile's end plateaus (``plateau`` samples: the part and the background; in grey scenes the
+    two levels of a step can differ in colour by noise alone: 8080/10, +0.03 -> +0.18 % without it).
+
+    - gain up to ``MAX_BLIND_GAIN``: the step is located on ``w``;
+    - up to ``MAX_SMOOTHED_BLIND_GAIN`` (a grey part on a white table: ~20-30): located on ``w`` of the
+      profiles averaged over ``±8`` ring neighbours, which still scatters by 0.1-0.3 px per side. Its
+      difference to luminance's position is taken as the median over ``±BLIND_RUN_HALF`` ring points, and
+      luminance's position is moved by it where it exceeds ``min_bias`` samples: only a sliver's bias,
+      consistent along the edge, is removed;
+    - otherwise, or where the row is not ``informative`` (:func:`_material_axis`): luminance.
     """
-    out = profile.copy()
     s = profile.shape[1]
     smooth = _smooth_rows(colour_profiles, 8)
     reach = np.arange(stretch + 1)[None, :]
@@ -440,10 +455,25 @@ def _blind_to_outside(profile: np.ndarray, colour_profiles: np.ndarray, rows: np
     outer = smooth[rows[:, None], np.clip((idx + half)[:, None] + reach, 0, s - 1)].mean(axis=1)
     w, gain = _blind_channel(inner, outer)
     _, scene_gain = _blind_channel(smooth[rows, :plateau].mean(axis=1), smooth[rows, -plateau:].mean(axis=1))
-    with np.errstate(invalid="ignore"):
-        use = (gain <= MAX_BLIND_GAIN) & (scene_gain <= MAX_BLIND_GAIN) & informative[rows]
-    out[rows[use]] = np.einsum("ksc,kc->ks", colour_profiles[rows[use]], w[use])
-    return out
+    worst = np.maximum(gain, scene_gain)
+    with np.errstate(invalid="ignore"):  # NaN gains (colours alike) are neither
+        sharp = informative[rows] & (worst <= MAX_BLIND_GAIN)
+        smoothed = informative[rows] & ~sharp & (worst <= MAX_SMOOTHED_BLIND_GAIN)
+    located = profile.copy()
+    located[rows[sharp]] = np.einsum("ksc,kc->ks", colour_profiles[rows[sharp]], w[sharp])
+    pos = _half_level(located, rows, idx, half, stretch=stretch)
+    if smoothed.any():
+        located = profile.copy()
+        located[rows[smoothed]] = np.einsum("ksc,kc->ks", smooth[rows[smoothed]], w[smoothed])
+        pos_smoothed = _half_level(located, rows, idx, half, stretch=stretch)
+        diff = np.full(len(profile), np.nan)
+        both = smoothed & np.isfinite(pos_smoothed) & np.isfinite(pos)
+        diff[rows[both]] = (pos_smoothed - pos)[both]
+        bias = _running_median(diff, np.isfinite(diff), BLIND_RUN_HALF)[rows]
+        with np.errstate(invalid="ignore"):
+            move = smoothed & (np.abs(bias) > min_bias)
+        pos = np.where(move, pos + bias, pos)
+    return pos
 
 
 def _running_median(shift: np.ndarray, ok: np.ndarray, half: int) -> np.ndarray:
