@@ -357,8 +357,8 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
     stores colour at half resolution in 16 px blocks, and on dark material the colour can end pixels
     away from the luminance edge (see :func:`asbuilt.profile.rectify.outline_to_mm`). Elsewhere (grey on grey) the edge
     is the step nearest the window's centre (the mask). With ``full_colour`` (the photo's colour is at
-    full resolution, :func:`colour_at_full_resolution`) a step between two colours is located on the
-    channel blind to the outer one (:func:`_blind_half_levels`) instead of luminance.
+    full resolution, :func:`colour_at_full_resolution`) a step between two colours is located, or its
+    luminance position corrected, on a channel blind to the outer one (:func:`_blind_half_levels`).
     """
     n, s = profile.shape
     step = float(offsets[1] - offsets[0])
@@ -972,9 +972,10 @@ def subpixel_rings(linear: np.ndarray, region_mask: np.ndarray, outer: np.ndarra
     found are kept.
 
     ``full_colour`` (the photo's colour is at full resolution) applies to the outer contour only. On the
-    holes of the 10 benchmark seeds' photos with full-resolution colour it made the median diameter error
-    worse (0.0158 -> 0.0185 mm over the 255 holes it changed) and biased them smaller (mean -0.006 ->
-    -0.014 mm): a hole shows the table only through its opening, beside its own walls.
+    holes of the 10 benchmark seeds' photos with full-resolution colour, the blind channel (then without
+    its smoothed correction) made the median diameter error worse (0.0158 -> 0.0185 mm over the 255 holes
+    it changed) and biased them smaller (mean -0.006 -> -0.014 mm): a hole shows the table only through
+    its opening, beside its own walls.
 
     A hole of the mask is a hole of the part only where a sharp edge closes around it: holes whose edge
     is found at under ``min_hole_edge_share`` of their samples, or that lack it over a run longer than
