@@ -119,11 +119,11 @@ def test_points_placed_by_colour_alone_are_left_out_where_the_wall_is_in_view() 
     assert np.percentile(off_unflagged[(by_colour & in_view)[kept_unflagged]], 50) > 2.0
 
 
-def test_a_holes_points_placed_by_colour_are_left_out_on_its_near_side_only() -> None:
+def test_a_holes_points_placed_by_colour_are_not_trusted_on_its_near_side_only() -> None:
     """A 40 mm hole seen from a camera off to its side: of every other point flagged as placed by the
-    chromaticity alone, those on the near side (top edge read) are left out and those on the far side (foot
-    read) kept; when dropping them would leave under half of the ring or under 12 points, every point is
-    kept."""
+    chromaticity alone, those on the near side (top edge read) are not trusted and those on the far side
+    (foot read) are; when leaving them out would leave under half of the ring or under 12 points, every
+    point is."""
     from asbuilt.profile.rectify import hole_to_mm, ring_to_mm
 
     mapping = _mapping((0.0, 210.0))
@@ -134,15 +134,14 @@ def test_a_holes_points_placed_by_colour_are_left_out_on_its_near_side_only() ->
     assert 0.3 < on_top.mean() < 0.7
     flagged = np.zeros(len(pts), bool)
     flagged[::2] = True
-    mm, top, other = hole_to_mm(pts, into_hole, mapping, THICKNESS, flagged)
-    assert len(mm) == len(pts) - np.sum(flagged & on_top) and len(top) == len(mm)
+    mm, top, other, trusted = hole_to_mm(pts, into_hole, mapping, THICKNESS, flagged)
+    assert len(mm) == len(top) == len(trusted) == len(pts)
+    assert np.array_equal(trusted, ~(flagged & on_top)) and np.array_equal(top, on_top)
     # where the wall is in view the top edge is the other reading; where it is hidden there is none
-    kept = ~(flagged & on_top)
     assert np.isnan(other[top]).all()
-    assert np.allclose(other[~top], mapping.to_plane(pts[kept][~top], THICKNESS))
-    assert top.sum() == np.sum(~flagged & on_top)
+    assert np.allclose(other[~top], mapping.to_plane(pts[~top], THICKNESS))
     few = slice(None, None, 20)  # 20 points, 9 of them read at the top: 11 would remain
-    assert len(hole_to_mm(pts[few], into_hole[few], mapping, THICKNESS, np.ones(20, bool))[0]) == 20
+    assert hole_to_mm(pts[few], into_hole[few], mapping, THICKNESS, np.ones(20, bool))[3].all()
 
 
 @pytest.mark.parametrize("colours", [GREY, BLUE_LIT_WALL], ids=["dark wall", "wall as bright as the table"])

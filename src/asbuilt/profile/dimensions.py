@@ -65,11 +65,13 @@ def noise_mm(points: np.ndarray, window: int = 9) -> float:
 class HoleEdge:
     """A hole's located edge: ``points_mm (M, 2)``; ``on_top (M,) bool`` (seen directly against the
     background, the top rim: :func:`asbuilt.profile.rectify.ring_to_mm`) or None; ``other_mm (M, 2)``:
-    each point's other possible reading (NaN where none), or None."""
+    each point's other possible reading (NaN where none), or None; ``trusted (M,) bool``: the points a
+    round hole is fitted on (:func:`asbuilt.profile.rectify.hole_to_mm`), or None for all."""
 
     points_mm: np.ndarray
     on_top: np.ndarray | None = None
     other_mm: np.ndarray | None = None
+    trusted: np.ndarray | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -344,11 +346,14 @@ def measure_profile(outline_mm: np.ndarray, holes: list[HoleEdge], *,
     measured_holes: list[MeasuredHole] = []
     hole_rings = []
     for edge in holes:
-        pts = np.asarray(edge.points_mm, dtype=np.float64)
+        every = np.asarray(edge.points_mm, dtype=np.float64)
+        trusted = np.ones(len(every), bool) if edge.trusted is None else np.asarray(edge.trusted, dtype=bool)
+        pts = every[trusted]
         flip = _signed_area(pts) > 0  # a hole's ring runs clockwise
-        ring = pts[::-1].copy() if flip else pts
-        preferred = None if edge.on_top is None else np.asarray(edge.on_top, dtype=bool)[::-1 if flip else 1]
-        other = None if edge.other_mm is None else np.asarray(edge.other_mm, dtype=np.float64)[::-1 if flip else 1]
+        order = slice(None, None, -1 if flip else 1)
+        ring = pts[order].copy()
+        preferred = None if edge.on_top is None else np.asarray(edge.on_top, dtype=bool)[trusted][order]
+        other = None if edge.other_mm is None else np.asarray(edge.other_mm, dtype=np.float64)[trusted][order]
         hole_noise = noise_mm(ring)
         hole_tol = tolerance_mm if tolerance_mm is not None else max(0.05, 6.0 * hole_noise)
         try:
@@ -395,6 +400,13 @@ def measure_profile(outline_mm: np.ndarray, holes: list[HoleEdge], *,
                     math.hypot(2.0 * circle.rms_mm * math.sqrt(2.0 / n), 2.0 * edge_bias, d * rel))
             hprims = [FittedPrimitive(Circle2D(circle.center_mm, circle.radius_mm), hprims[0].rms_mm,
                                       hprims[0].max_mm, hprims[0].points, hprims[0].first, hprims[0].last)]
+        elif not trusted.all():
+            # not round: the points left out of a circle fit are part of its shape (a slot's near side)
+            ring = every[::-1].copy() if _signed_area(every) > 0 else every
+            try:
+                hprims = fit_primitives(ring, tolerance_mm=hole_tol)
+            except Exception:
+                continue
         hole_ring = sample_primitives(hprims)
         if len(hole_ring) < 3:  # two lines back and forth along a sliver of table seen through: no hole to describe
             continue

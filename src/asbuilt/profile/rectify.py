@@ -51,10 +51,10 @@ def ring_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping
 
 
 def hole_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping, thickness_mm: float,
-               by_colour: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A hole's refined ring (N, 2) px with normals into the hole -> ``(points (M, 2) mm, on_top (M,) bool,
-    other (M, 2) mm)``, each read at its face's height (:func:`ring_to_mm`); ``other`` is the point read
-    on the top face where the wall is in view (NaN where it is hidden).
+               by_colour: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A hole's refined ring (N, 2) px with normals into the hole -> ``(points (N, 2) mm, on_top (N,) bool,
+    other (N, 2) mm, trusted (N,) bool)``, each read at its face's height (:func:`ring_to_mm`); ``other``
+    is the point read on the top face where the wall is in view (NaN where it is hidden).
 
     Where the wall is in view, the step found is its foot unless the wall merges with the blur or is
     about as dark as the hole's floor, when it is the top edge (the crease): read at the foot's height,
@@ -64,19 +64,21 @@ def hole_to_mm(points_px: np.ndarray, normals: np.ndarray, mapping: PlaneMapping
     On the near side of a hole (as seen from the camera; its wall hidden, the top edge bounds the opening)
     the points that :func:`~asbuilt.profile.outline.refine_outline` placed by the chromaticity alone
     (``by_colour (N,) bool``) lay 1-9 px inside the opening on the benchmark's photos (median +1-5 px per
-    hole, the other points within 0.1 px), and gave hole diameters up to 1.1 mm off. They are left out
-    there while at least half of the ring, and 12 points, remain; on the far side (the wall in view, its
-    foot bounds the opening) they lay within 0.2-0.7 px and are kept.
+    hole, the other points within 0.1 px), and gave hole diameters up to 1.1 mm off. They are not
+    ``trusted`` there while at least half of the ring, and 12 points, remain; on the far side (the wall in
+    view, its foot bounds the opening) they lay within 0.2-0.7 px and are. A round hole is fitted on the
+    trusted points alone; a hole that is not round keeps them all (:func:`~asbuilt.profile.dimensions.
+    measure_profile`), since a slot without its near side is a different shape.
     """
     mm, on_top = ring_to_mm(points_px, normals, mapping, thickness_mm)
     other = np.full_like(mm, np.nan)
     if thickness_mm > 0.0 and len(mm):
         seen = ~on_top
         other[seen] = mapping.to_plane(np.asarray(points_px, dtype=np.float64).reshape(-1, 2)[seen], thickness_mm)
-    drop = np.asarray(by_colour, bool) & on_top
-    if (~drop).sum() >= max(12, 0.5 * len(drop)):
-        return mm[~drop], on_top[~drop], other[~drop]
-    return mm, on_top, other
+    trusted = ~(np.asarray(by_colour, bool) & on_top)
+    if trusted.sum() < max(12, 0.5 * len(trusted)):
+        trusted[:] = True
+    return mm, on_top, other, trusted
 
 
 def parallax_px(points_px: np.ndarray, mapping: PlaneMapping, thickness_mm: float) -> np.ndarray:
