@@ -127,16 +127,11 @@ def test_points_placed_by_colour_beyond_their_neighbours_are_left_out(monkeypatc
 
 
 
-BROWN_TABLE, WHITE_TABLE = np.array([0.18, 0.27, 0.35]), np.array([0.80, 0.82, 0.82])  # linear BGR
-GREY_METAL = np.array([0.39, 0.38, 0.37])
-
-
-def _part_with_sliver(rng: np.random.Generator, *, sliver_px: float, jpeg: bool = False,
-                      table: np.ndarray = BROWN_TABLE, metal: np.ndarray = GREY_METAL,
-                      shade: float = 0.4) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float, float]]:
-    """A grey part on a table with a shadow sliver (the table's colour, ``shade`` times as bright)
-    ``sliver_px`` wide beyond its right edge (the shadow of a hidden wall), blurred 1.2 px, with noise in
-    each channel (PNG-like; ``jpeg``: stored as a 4:2:0 JPEG). Returns ``(image, mask, (x0, x1, y0, y1))``."""
+def _part_with_sliver(rng: np.random.Generator, *, sliver_px: float, jpeg: bool = False
+                      ) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float, float]]:
+    """A grey part on a brown table with a shadow sliver (the table's colour, 0.4x as bright) ``sliver_px``
+    wide beyond its right edge (the shadow of a hidden wall), blurred 1.2 px, with noise in each channel
+    (PNG-like; ``jpeg``: stored as a 4:2:0 JPEG). Returns ``(image, mask, (x0, x1, y0, y1))``."""
     import cv2
 
     h, w, k = 160, 200, 8
@@ -145,7 +140,8 @@ def _part_with_sliver(rng: np.random.Generator, *, sliver_px: float, jpeg: bool 
     gx, gy = (xx + 0.5) / k - 0.5, (yy + 0.5) / k - 0.5
     part = (gx > x0) & (gx < x1) & (gy > y0) & (gy < y1)
     sliver = ~part & (gx < x1 + sliver_px) & (gx > x0) & (gy > y0) & (gy < y1)
-    lin = np.where(part[..., None], metal, np.where(sliver[..., None], shade * table, table))
+    table, metal = np.array([0.18, 0.27, 0.35]), np.array([0.39, 0.38, 0.37])  # linear BGR
+    lin = np.where(part[..., None], metal, np.where(sliver[..., None], 0.4 * table, table))
     lin = cv2.resize(lin, (w, h), interpolation=cv2.INTER_AREA)
     lin = cv2.GaussianBlur(lin, (0, 0), 1.2) + rng.normal(0, 0.004, (h, w, 3))
     image = np.clip(np.rint(255 * np.clip(lin, 0, 1) ** (1 / 2.2)), 0, 255).astype(np.uint8)
@@ -183,22 +179,6 @@ def _right_and_left_edges(image: np.ndarray, mask: np.ndarray, box: tuple[float,
     left = p[(np.abs(p[:, 0] - x0) < 4) & (p[:, 1] > y0 + 6) & (p[:, 1] < y1 - 6), 0]
     assert len(right) > 50 and len(left) > 50
     return float(np.median(right)) - x1, x0 - float(np.median(left))
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_a_bright_sliver_beside_a_grey_part_on_a_white_table_is_mostly_corrected(seed: int) -> None:
-    """A grey part on a white table: the colours differ by ~2 degrees and the blind channel is ~30 times
-    noisier than luminance, so it only corrects luminance's positions where it disagrees with them by over
-    half a pixel along the edge. A sliver of the table in shadow 1.5 px wide, brighter than the part (a light
-    beside the camera, as in benchmark photo 2026/10, +0.44 %), reads the edge ~1 px out in luminance."""
-    part = np.array([0.53, 0.516, 0.51])
-    image, mask, box = _part_with_sliver(np.random.default_rng(seed), sliver_px=1.5, table=WHITE_TABLE,
-                                         metal=part, shade=0.75)
-    luminance_right, luminance_left = _right_and_left_edges(image, mask, box, full_colour=False)
-    blind_right, blind_left = _right_and_left_edges(image, mask, box, full_colour=True)
-    assert luminance_right > 0.8  # the defect
-    assert abs(blind_right) < 0.35
-    assert blind_left == luminance_left  # no sliver: luminance's positions are kept
 
 
 def test_colour_at_full_resolution_tells_a_png_from_a_half_resolution_jpeg(rng: np.random.Generator) -> None:

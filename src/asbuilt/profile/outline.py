@@ -51,12 +51,6 @@ COLOUR_RUN_HALF = 12
 #: the channel blind to the background's brightness is used where its weights' norm is at most this many
 #: times the luminance weights' (see :func:`_blind_half_levels`)
 MAX_BLIND_GAIN = 4.0
-#: up to this gain the channel, too noisy point by point, is read on profiles averaged over ±8 ring neighbours,
-#: and only to correct luminance's positions by its median difference to them over ``±BLIND_RUN_HALF`` ring
-#: points where that exceeds ``BLIND_MIN_BIAS_PX`` (see :func:`_blind_half_levels`)
-MAX_SMOOTHED_BLIND_GAIN = 40.0
-BLIND_RUN_HALF = 12
-BLIND_MIN_BIAS_PX = 0.5
 #: a photo's colour is taken to be at full resolution when its colour difference B - R varies from pixel
 #: to pixel at least this many times as much as its luminance (see :func:`colour_at_full_resolution`)
 FULL_COLOUR_MIN_RATIO = 1.5
@@ -357,8 +351,8 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
     stores colour at half resolution in 16 px blocks, and on dark material the colour can end pixels
     away from the luminance edge (see :func:`asbuilt.profile.rectify.outline_to_mm`). Elsewhere (grey on grey) the edge
     is the step nearest the window's centre (the mask). With ``full_colour`` (the photo's colour is at
-    full resolution, :func:`colour_at_full_resolution`) a step between two colours is located, or its
-    luminance position corrected, on a channel blind to the outer one (:func:`_blind_half_levels`).
+    full resolution, :func:`colour_at_full_resolution`) a step between two colours is located on a
+    channel blind to the outer one (:func:`_blind_half_levels`) instead of luminance.
     """
     n, s = profile.shape
     step = float(offsets[1] - offsets[0])
@@ -392,7 +386,7 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
         stretch = max(1, round(0.5 / step))
         if colour_profiles is not None and full_colour:
             pos = _blind_half_levels(profile, colour_profiles, rows[pick], idx[pick], half[pick], stretch,
-                                     max(2, round(1.5 / step)), informative, BLIND_MIN_BIAS_PX / step)
+                                     max(2, round(1.5 / step)), informative)
         else:
             pos = _half_level(profile, rows[pick], idx[pick], half[pick], stretch=stretch)
         shift[rows[pick]] = offsets[0] + pos * step
@@ -420,33 +414,24 @@ def _blind_channel(part: np.ndarray, background: np.ndarray) -> tuple[np.ndarray
 
 
 def _blind_half_levels(profile: np.ndarray, colour_profiles: np.ndarray, rows: np.ndarray, idx: np.ndarray,
-                       half: np.ndarray, stretch: int, plateau: int, informative: np.ndarray, min_bias: float
-                       ) -> np.ndarray:
+                       half: np.ndarray, stretch: int, plateau: int, informative: np.ndarray) -> np.ndarray:
     """Sub-sample positions (K,) of the chosen steps (``rows``, peaks ``idx``, levels ``half`` samples away
     over ``stretch + 1`` samples, as :func:`_half_level` takes them) of the luminance profiles (N, S),
     located on a channel blind to the colour beyond each step where it can be.
 
     Beyond a part's edge lies the background (the table), lit or in shadow: its brightness changes, not its
     colour. A shadow sliver beside a hidden wall, under a pixel wide, is no step of its own once blurred:
-    it darkens (or, lit by ambient light beside a dark part, brightens) the luminance just outside the edge
-    and moves its half level by up to a pixel (benchmark photo 3030/6, two lights: height -0.19 %; 2026/10,
-    a light beside the camera: +0.44 %). The channel ``w`` with ``w · outer = 0`` and ``w · (inner - outer)
-    = luma · (inner - outer)`` (:func:`_blind_channel`) does not see the outer colour's brightness at all
-    and sees the step as luminance does. ``inner`` and ``outer`` are the linear colours at the step's two
-    levels, averaged over ``±8`` ring neighbours.
+    it darkens the luminance just outside the edge and moves its half level inwards by ~0.45 px (benchmark
+    photo 3030/6, two lights: height -0.19 %). The channel ``w`` with ``w · outer = 0`` and ``w · (inner -
+    outer) = luma · (inner - outer)`` (:func:`_blind_channel`) does not see the outer colour's brightness at
+    all and sees the step as luminance does. ``inner`` and ``outer`` are the linear colours at the step's
+    two levels, averaged over ``±8`` ring neighbours.
 
     How far ``w`` can be trusted depends on how different the two colours are: its gain (norm over the
-    luminance weights') multiplies the noise. It is taken the larger of that for ``inner``/``outer`` and
-    for the profile's end plateaus (``plateau`` samples: the part and the background; in grey scenes the
-    two levels of a step can differ in colour by noise alone: 8080/10, +0.03 -> +0.18 % without it).
-
-    - gain up to ``MAX_BLIND_GAIN``: the step is located on ``w``;
-    - up to ``MAX_SMOOTHED_BLIND_GAIN`` (a grey part on a white table: ~20-30): located on ``w`` of the
-      profiles averaged over ``±8`` ring neighbours, which still scatters by 0.1-0.3 px per side. Its
-      difference to luminance's position is taken as the median over ``±BLIND_RUN_HALF`` ring points, and
-      luminance's position is moved by it where it exceeds ``min_bias`` samples: only a sliver's bias,
-      consistent along the edge, is removed;
-    - otherwise, or where the row is not ``informative`` (:func:`_material_axis`): luminance.
+    luminance weights') multiplies the noise. Rows keep luminance where the gain is over ``MAX_BLIND_GAIN``
+    for ``inner``/``outer`` or for the profile's end plateaus (``plateau`` samples: the part and the
+    background; in grey scenes the two levels of a step can differ in colour by noise alone: 8080/10,
+    +0.03 -> +0.18 % without this test), or where the row is not ``informative`` (:func:`_material_axis`).
     """
     s = profile.shape[1]
     smooth = _smooth_rows(colour_profiles, 8)
@@ -455,25 +440,11 @@ def _blind_half_levels(profile: np.ndarray, colour_profiles: np.ndarray, rows: n
     outer = smooth[rows[:, None], np.clip((idx + half)[:, None] + reach, 0, s - 1)].mean(axis=1)
     w, gain = _blind_channel(inner, outer)
     _, scene_gain = _blind_channel(smooth[rows, :plateau].mean(axis=1), smooth[rows, -plateau:].mean(axis=1))
-    worst = np.maximum(gain, scene_gain)
-    with np.errstate(invalid="ignore"):  # NaN gains (colours alike) are neither
-        sharp = informative[rows] & (worst <= MAX_BLIND_GAIN)
-        smoothed = informative[rows] & ~sharp & (worst <= MAX_SMOOTHED_BLIND_GAIN)
+    with np.errstate(invalid="ignore"):  # NaN gains (colours alike) fail
+        use = informative[rows] & (np.maximum(gain, scene_gain) <= MAX_BLIND_GAIN)
     located = profile.copy()
-    located[rows[sharp]] = np.einsum("ksc,kc->ks", colour_profiles[rows[sharp]], w[sharp])
-    pos = _half_level(located, rows, idx, half, stretch=stretch)
-    if smoothed.any():
-        located = profile.copy()
-        located[rows[smoothed]] = np.einsum("ksc,kc->ks", smooth[rows[smoothed]], w[smoothed])
-        pos_smoothed = _half_level(located, rows, idx, half, stretch=stretch)
-        diff = np.full(len(profile), np.nan)
-        both = smoothed & np.isfinite(pos_smoothed) & np.isfinite(pos)
-        diff[rows[both]] = (pos_smoothed - pos)[both]
-        bias = _running_median(diff, np.isfinite(diff), BLIND_RUN_HALF)[rows]
-        with np.errstate(invalid="ignore"):
-            move = smoothed & (np.abs(bias) > min_bias)
-        pos = np.where(move, pos + bias, pos)
-    return pos
+    located[rows[use]] = np.einsum("ksc,kc->ks", colour_profiles[rows[use]], w[use])
+    return _half_level(located, rows, idx, half, stretch=stretch)
 
 
 def _running_median(shift: np.ndarray, ok: np.ndarray, half: int) -> np.ndarray:
