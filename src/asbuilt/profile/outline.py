@@ -943,10 +943,9 @@ def subpixel_rings(linear: np.ndarray, region_mask: np.ndarray, outer: np.ndarra
     found are kept.
 
     ``full_colour`` (the photo's colour is at full resolution) applies to the outer contour only. On the
-    holes of the 10 benchmark seeds' photos with full-resolution colour, the blind channel (then without
-    its smoothed correction) made the median diameter error worse (0.0158 -> 0.0185 mm over the 255 holes
-    it changed) and biased them smaller (mean -0.006 -> -0.014 mm): a hole shows the table only through
-    its opening, beside its own walls.
+    holes of the 10 benchmark seeds' photos with full-resolution colour, the blind channel made the median
+    diameter error worse (0.0158 -> 0.0185 mm over the 255 holes it changed) and biased them smaller (mean
+    -0.006 -> -0.014 mm): a hole shows the table only through its opening, beside its own walls.
 
     A hole of the mask is a hole of the part only where a sharp edge closes around it: holes whose edge
     is found at under ``min_hole_edge_share`` of their samples, or that lack it over a run longer than
