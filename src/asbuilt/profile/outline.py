@@ -244,17 +244,18 @@ def _log_chroma(bgr: np.ndarray) -> np.ndarray:
 
 
 def _material_axis(colour_profiles: np.ndarray, plateau: int, smooth: int = 4
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The chromaticity along linear BGR profiles (N, S, 3), inside -> outside, on the material's axis.
 
     The profiles are averaged over ``±smooth`` ring neighbours first. Returns ``(chroma (N, S, 2), c_in
-    (N, 2), dc (N, 2), informative (N,))``: the log-chromaticity, the inner plateau's (the part's
-    material) and the difference outer - inner plateau (the background's, lit or in shadow: a shadow
-    keeps its chromaticity). A row is informative where the plateaus differ by more than 5 sigma of
-    the noise of that difference (from the median absolute difference between the raw plateaus of ring
-    points ``2 smooth + 1`` apart), and by at least 0.01.
+    (N, 2), dc (N, 2), informative (N,), averaged (N, S, 3))``: the log-chromaticity, the inner plateau's
+    (the part's material) and the difference outer - inner plateau (the background's, lit or in shadow: a
+    shadow keeps its chromaticity), and the averaged profiles. A row is informative where the plateaus
+    differ by more than 5 sigma of the noise of that difference (from the median absolute difference
+    between the raw plateaus of ring points ``2 smooth + 1`` apart), and by at least 0.01.
     """
-    chroma = _log_chroma(_smooth_rows(colour_profiles, smooth))
+    averaged = _smooth_rows(colour_profiles, smooth)
+    chroma = _log_chroma(averaged)
     c_in = chroma[:, :plateau].mean(axis=1)
     dc = chroma[:, -plateau:].mean(axis=1) - c_in
     ends = colour_profiles[:, -plateau:].mean(axis=1), colour_profiles[:, :plateau].mean(axis=1)
@@ -265,7 +266,7 @@ def _material_axis(colour_profiles: np.ndarray, plateau: int, smooth: int = 4
         diff = np.linalg.norm(raw - np.roll(raw, gap, axis=0), axis=1)
         sigma = 1.4826 * float(np.median(diff)) / math.sqrt(2.0) / math.sqrt(gap)
     informative = np.linalg.norm(dc, axis=1) > max(0.01, 5.0 * sigma)
-    return chroma, c_in, dc, informative
+    return chroma, c_in, dc, informative, averaged
 
 
 def _nearest_crossing(u: np.ndarray, level: float, centre: np.ndarray) -> np.ndarray:
@@ -362,7 +363,8 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
     by_colour = np.zeros(n, bool)
     informative = np.zeros(n, bool)
     if colour_profiles is not None:
-        chroma, c_in, dc, informative = _material_axis(colour_profiles, max(2, round(1.5 / step)), smooth=8)
+        plateau = max(2, round(1.5 / step))
+        chroma, c_in, dc, informative, averaged = _material_axis(colour_profiles, plateau, smooth=8)
     if rows.size:
         # half-way to the neighbouring steps of the same row (rows ascending, indices ascending within one)
         before = np.where((np.arange(len(rows)) > 0) & (np.roll(rows, 1) == rows), idx - np.roll(idx, 1), s)
@@ -385,8 +387,8 @@ def _part_edges(profile: np.ndarray, offsets: np.ndarray, min_contrast: float, *
         pick = pick[first]
         stretch = max(1, round(0.5 / step))
         if colour_profiles is not None and full_colour:
-            pos = _blind_half_levels(profile, colour_profiles, rows[pick], idx[pick], half[pick], stretch,
-                                     max(2, round(1.5 / step)), informative)
+            pos = _blind_half_levels(profile, colour_profiles, averaged, rows[pick], idx[pick], half[pick],
+                                     stretch, plateau, informative)
         else:
             pos = _half_level(profile, rows[pick], idx[pick], half[pick], stretch=stretch)
         shift[rows[pick]] = offsets[0] + pos * step
@@ -413,8 +415,9 @@ def _blind_channel(part: np.ndarray, background: np.ndarray) -> tuple[np.ndarray
     return w, np.linalg.norm(w, axis=1) / np.linalg.norm(_LUMA_BGR)
 
 
-def _blind_half_levels(profile: np.ndarray, colour_profiles: np.ndarray, rows: np.ndarray, idx: np.ndarray,
-                       half: np.ndarray, stretch: int, plateau: int, informative: np.ndarray) -> np.ndarray:
+def _blind_half_levels(profile: np.ndarray, colour_profiles: np.ndarray, smooth: np.ndarray, rows: np.ndarray,
+                       idx: np.ndarray, half: np.ndarray, stretch: int, plateau: int, informative: np.ndarray
+                       ) -> np.ndarray:
     """Sub-sample positions (K,) of the chosen steps (``rows``, peaks ``idx``, levels ``half`` samples away
     over ``stretch + 1`` samples, as :func:`_half_level` takes them) of the luminance profiles (N, S),
     located on a channel blind to the colour beyond each step where it can be.
@@ -425,7 +428,7 @@ def _blind_half_levels(profile: np.ndarray, colour_profiles: np.ndarray, rows: n
     photo 3030/6, two lights: height -0.19 %). The channel ``w`` with ``w · outer = 0`` and ``w · (inner -
     outer) = luma · (inner - outer)`` (:func:`_blind_channel`) does not see the outer colour's brightness at
     all and sees the step as luminance does. ``inner`` and ``outer`` are the linear colours at the step's
-    two levels, averaged over ``±8`` ring neighbours.
+    two levels on ``smooth``, the colour profiles (N, S, 3) averaged over ``±8`` ring neighbours.
 
     How far ``w`` can be trusted depends on how different the two colours are: its gain (norm over the
     luminance weights') multiplies the noise. Rows keep luminance where the gain is over ``MAX_BLIND_GAIN``
@@ -434,7 +437,6 @@ def _blind_half_levels(profile: np.ndarray, colour_profiles: np.ndarray, rows: n
     +0.03 -> +0.18 % without this test), or where the row is not ``informative`` (:func:`_material_axis`).
     """
     s = profile.shape[1]
-    smooth = _smooth_rows(colour_profiles, 8)
     reach = np.arange(stretch + 1)[None, :]
     inner = smooth[rows[:, None], np.clip((idx - half)[:, None] - reach, 0, s - 1)].mean(axis=1)
     outer = smooth[rows[:, None], np.clip((idx + half)[:, None] + reach, 0, s - 1)].mean(axis=1)
