@@ -27,13 +27,18 @@ CHECK_OUTPUTS = Path(__file__).resolve().parents[3] / "shared" / "tools" / "chec
 
 
 def _make_inputs(folder: Path) -> tuple[Path, Path, Rigid3]:
-    """A 60x40x15 block with a through hole (STEP), scanned from above with a Gaussian bump on the top."""
+    """A 60x40x15 block with a through hole (STEP), scanned from above with a Gaussian bump on the top.
+
+    The hole is off both of the block's mid-planes: with the hole on one of them, the block turned over
+    about the other axis fits the scan (top and sides, no bottom) as well as the true pose does, and the
+    pose is then ambiguous, not wrong.
+    """
     import trimesh
     from build123d import Box, Cylinder, Pos
 
     from asbuilt.io import read_cad, write_step
 
-    part = Pos(0, 0, 7.5) * (Box(60, 40, 15) - Pos(12, 0, 0) * Cylinder(6, 15))
+    part = Pos(0, 0, 7.5) * (Box(60, 40, 15) - Pos(12, 6, 0) * Cylinder(6, 15))
     step = folder / "part.step"
     write_step(step, part)
     cad = read_cad(step, chordal_tolerance_mm=0.005)
@@ -158,3 +163,46 @@ def test_inspect_runs_blas_on_one_thread(monkeypatch: pytest.MonkeyPatch, tmp_pa
     assert run(["-q", "inspect", str(tmp_path / "scan.ply"), "--cad", str(tmp_path / "cad.stl"),
                 "--out", str(tmp_path / "out")]) != 0
     assert seen and set(seen) == {1}
+
+
+def _displacement_mm(a: Rigid3, b: Rigid3, points: np.ndarray) -> float:
+    return float(np.linalg.norm(a.apply(points) - b.apply(points), axis=1).max())
+
+
+def test_a_large_scans_result_does_not_depend_on_where_its_full_cleanup_runs(
+        inspected: tuple[Path, Path, Path, Rigid3, int], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Aligned on the clean-up of a subset, with the full clean-up in a second process or here."""
+    import asbuilt.pipelines.inspect as pipeline
+
+    scan, step, _, truth, _ = inspected
+    monkeypatch.setattr(pipeline, "ALIGNMENT_SUBSET_POINTS", 10_000)  # the 32k-point scan counts as large
+    monkeypatch.setattr(pipeline, "BACKGROUND_CLEANUP_BYTES", 0)
+    results = []
+    for free in (False, True):
+        monkeypatch.setattr(pipeline, "_core_free", lambda free=free: free)
+        results.append(pipeline.inspect_scan(scan, step, rng=3))
+    here, there = results
+    points = read_point_cloud(scan).points_mm
+    poses = [Rigid3.from_matrix(r.report.alignment.scan_to_cad) for r in results]
+    assert _displacement_mm(poses[0], poses[1], points) < 1e-6
+    assert _displacement_mm(poses[0], truth, points) < 0.01
+    np.testing.assert_array_equal(np.isnan(here.deviation_mm), np.isnan(there.deviation_mm))
+    np.testing.assert_allclose(here.deviation_mm, there.deviation_mm, atol=1e-6)
+    assert here.report.cleanup == there.report.cleanup
+
+
+def test_a_large_scan_is_aligned_again_when_its_subsets_cleanup_kept_excluded_points(
+        inspected: tuple[Path, Path, Path, Rigid3, int], monkeypatch: pytest.MonkeyPatch,
+        caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    import asbuilt.pipelines.inspect as pipeline
+
+    scan, step, _, truth, _ = inspected
+    monkeypatch.setattr(pipeline, "ALIGNMENT_SUBSET_POINTS", 10_000)
+    monkeypatch.setattr(pipeline, "SUBSET_EXCLUDED_MAX", -1.0)  # any share is too large
+    with caplog.at_level(logging.INFO, logger="asbuilt.pipelines.inspect"):
+        result = pipeline.inspect_scan(scan, step, rng=3)
+    assert "aligning on the full clean-up's points" in caplog.text
+    pose = Rigid3.from_matrix(result.report.alignment.scan_to_cad)
+    assert _displacement_mm(pose, truth, read_point_cloud(scan).points_mm) < 0.01

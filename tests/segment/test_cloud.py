@@ -43,6 +43,20 @@ def test_clean_scan_keeps_part_excludes_rest(rng: np.random.Generator) -> None:
     assert len(result.keep) == len(points)
 
 
+def test_noiseless_table_under_a_part_is_found_and_its_band_holds_the_table(rng: np.random.Generator) -> None:
+    """On a noiseless table the refit's band is only the 1e-6 mm floor wide, while the walls' bottom
+    points within the RANSAC radius lift the least-squares plane by more than that: the plane must be
+    moved onto the table's points (this raised an IndexError on an empty band)."""
+    points, labels = _part_on_table(rng)
+    table = labels == 1
+    points[table, 2] = 0.0
+    plane = fit_support_plane(points[labels <= 1], threshold_mm=2.0, rng=rng)
+    assert plane is not None
+    assert plane.inlier_mask[table[labels <= 1]].all()
+    assert abs(plane.offset_mm) < 1e-6 and abs(abs(plane.normal[2]) - 1.0) < 1e-12
+    assert plane.inlier_mask[labels[labels <= 1] == 0].mean() < 0.01  # the walls' bottom millimetres stay
+
+
 def test_flat_face_of_part_alone_is_not_a_support_plane(rng: np.random.Generator) -> None:
     box = trimesh.creation.box((100.0, 80.0, 10.0))
     points, _ = trimesh.sample.sample_surface_even(box, 8000, seed=2)

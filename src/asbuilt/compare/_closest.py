@@ -226,6 +226,13 @@ class MeshQuery:
         if not valid.any():
             raise InputError("the nominal mesh has zero area", hint="the CAD must be a surface, not points or lines")
         self.face_normals = _unit_rows(cross)
+        # dual basis of each triangle's edges ab, ac: (p - a) . dual = the barycentric weights (v on b, w on
+        # c) of p's projection onto the triangle's plane (zero for zero-area triangles, never searched)
+        ab, ac = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+        g11, g12, g22 = _dot(ab, ab), _dot(ab, ac), _dot(ac, ac)
+        gram = np.where(valid, g11 * g22 - g12 * g12, 1.0)[:, None]
+        self.dual_b = np.where(valid[:, None], (g22[:, None] * ab - g12[:, None] * ac) / gram, 0.0)
+        self.dual_c = np.where(valid[:, None], (g11[:, None] * ac - g12[:, None] * ab) / gram, 0.0)
         n_faces = tri.shape[0]
         n_vertices = unique.shape[0]
 
@@ -282,14 +289,29 @@ class MeshQuery:
         q = points_mm - self.origin_mm
         answer = self._scene.compute_closest_points(tensor(np.asarray(q, dtype=np.float32)))
         tri_id = self._scene_ids[answer["primitive_ids"].numpy().astype(np.int64)]
-        corners = self.vertices_c[self.tri[tri_id]]  # (M, 3, 3)
-        foot, feature = closest_on_triangles(q, corners[:, 0], corners[:, 1], corners[:, 2])
-        tri_id, foot, feature = self._walk(q, tri_id, foot, feature)
-        normal = self.pseudo_normals(tri_id, feature)
-        offset = q - foot
-        distance = np.linalg.norm(offset, axis=1)
-        sign = np.sign(_dot(offset, normal))
-        return MeshHits(tri_id, feature, foot + self.origin_mm, distance * np.where(sign < 0.0, -1.0, 1.0))
+        # Most queries project into the inside of their triangle: the foot is that projection and the signed
+        # distance the height above the face, both in float64 from one corner, the face normal and the dual
+        # basis (~4x cheaper than the full closest-point solve). The others, whose closest point is on an
+        # edge or a corner, are solved in full and may move to a neighbouring triangle (see _walk).
+        relative = q - self.vertices_c[self.tri[tri_id, 0]]
+        v = _dot(relative, self.dual_b[tri_id])
+        w = _dot(relative, self.dual_c[tri_id])
+        normal = self.face_normals[tri_id]
+        height = _dot(relative, normal)
+        foot = q - height[:, None] * normal
+        distance = np.where(height < 0.0, height, np.abs(height))  # a point on the face counts as outside
+        feature = np.zeros(q.shape[0], dtype=np.int8)
+        rest = np.flatnonzero(~((v >= 0.0) & (w >= 0.0) & (v + w <= 1.0)))
+        if rest.size:
+            q_rest = q[rest]
+            corners = self.vertices_c[self.tri[tri_id[rest]]]  # (R, 3, 3)
+            foot_rest, feature_rest = closest_on_triangles(q_rest, corners[:, 0], corners[:, 1], corners[:, 2])
+            tri_rest, foot_rest, feature_rest = self._walk(q_rest, tri_id[rest], foot_rest, feature_rest)
+            offset = q_rest - foot_rest
+            sign = np.sign(_dot(offset, self.pseudo_normals(tri_rest, feature_rest)))
+            tri_id[rest], foot[rest], feature[rest] = tri_rest, foot_rest, feature_rest
+            distance[rest] = np.linalg.norm(offset, axis=1) * np.where(sign < 0.0, -1.0, 1.0)
+        return MeshHits(tri_id, feature, foot + self.origin_mm, distance)
 
     def _walk(
         self, q: np.ndarray, tri_id: np.ndarray, foot: np.ndarray, feature: np.ndarray, max_steps: int = 64

@@ -1,8 +1,9 @@
 """One function call run in a second Python process, so that a pipeline uses both cores.
 
 What it is for: OCCT's calls (STEP reading, tessellation) hold the GIL, so a thread cannot run numpy
-work beside them; a second process can. The call's arguments and result travel pickled through pipes
-(~50 ms for a million points).
+work beside them, and an inspection's alignment and its full clean-up are both mostly Python-driven
+numpy work that would take turns on the GIL; a second process runs one beside the other. The call's
+arguments and result travel pickled through pipes (~50 ms for a million points).
 
 Why not :mod:`multiprocessing`: its ``spawn`` start imports the caller's ``__main__`` again in the
 child, so a user's script without an ``if __name__ == "__main__"`` guard would run a second time; the

@@ -22,9 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from asbuilt.errors import AsbuiltWarning, InputError
+from asbuilt.errors import AsbuiltWarning, InputError, RegistrationError
 from asbuilt.frames import Rigid3
 from asbuilt.geometry import Mesh, PointCloud
+from asbuilt.geometry._arrays import finite_rows
 
 __all__ = ["CAD_EXACT_FORMATS", "Inspection", "inspect_scan", "write_inspection"]
 
@@ -34,9 +35,20 @@ CAD_EXACT_FORMATS = (".step", ".stp", ".iges", ".igs")
 _MESH_ONLY_FORMATS = (".stl", ".obj", ".off", ".3mf", ".glb", ".gltf")
 _STEPS = ("reading", "clean-up", "alignment", "deviations", "coverage", "statistics")
 #: scan files at least this large (200k points of 3 float32) are read and cleaned up in a second process
-#: while this one reads and prepares an exact CAD (STEP/IGES: ~2 s of OCCT work at 100k triangles); a
-#: smaller clean-up would not outlast the ~0.8 s it takes to start that process
+#: while this one reads both files, prepares the CAD (STEP/IGES: ~2 s of OCCT work at 100k triangles)
+#: and aligns the scan; a smaller clean-up would not outlast the ~0.8 s it takes to start that process
 BACKGROUND_CLEANUP_BYTES = 200_000 * 12
+#: scans with more finite points than this are aligned on the points a clean-up of a random subset of
+#: this many keeps (the alignment itself uses at most 20k); at a million points that clean-up takes
+#: ~0.6 s, the full one ~2.3 s. At 100k, the clean-up of scans with 30 % stray points over a large
+#: table missed the table (found at 200k)
+ALIGNMENT_SUBSET_POINTS = 200_000
+#: when more of the subset's kept points than this share are excluded by the full clean-up, the scan is
+#: aligned again on the full clean-up's points. A subset's clean-up that missed the support plane kept
+#: 80-96 % such points (benchmark scans with 30 % stray points, subsets of 100k); stray points it kept
+#: where the full one did not (its voxels are larger) made up at most 5 % (200k), which the robust
+#: alignment bears
+SUBSET_EXCLUDED_MAX = 0.10
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,8 +128,8 @@ def _cleanup_running(path: Path, units: str, *, background: bool,
     :func:`asbuilt.segment.clean_scan` of them. With ``background`` the second process
     (:class:`~asbuilt.pipelines._worker.BackgroundCall`) reads the file and cleans it up from the start,
     overlapping what the caller does meanwhile (reading the scan, then the CAD with OCCT, whose calls
-    hold the GIL); the points given to the call are then not needed. Both give the same result for the
-    same ``options`` (the rng included).
+    hold the GIL, then aligning); the points given to the call are then not needed. Both give the same
+    result for the same ``options`` (the rng included).
     """
     from asbuilt.segment import clean_scan
 
@@ -131,6 +143,15 @@ def _cleanup_running(path: Path, units: str, *, background: bool,
         yield lambda points_mm: call.result()
     finally:
         call.close()
+
+
+def _alignment_subset(points_mm: np.ndarray, gen: np.random.Generator) -> np.ndarray | None:
+    """(ALIGNMENT_SUBSET_POINTS,) sorted random rows of the finite points of ``points_mm``, or None when
+    there are no more finite points than that (the alignment then uses the full clean-up's)."""
+    valid = np.flatnonzero(finite_rows(points_mm))
+    if valid.size <= ALIGNMENT_SUBSET_POINTS:
+        return None
+    return np.sort(gen.choice(valid, ALIGNMENT_SUBSET_POINTS, replace=False))
 
 
 def _check_relative_size(scan: PointCloud, cad: Mesh, scan_name: str, cad_name: str) -> str | None:
@@ -203,10 +224,13 @@ def inspect_scan(
 
     Notes
     -----
-    ``provenance.timings_s`` holds the wall time of each step in turn. A scan file of at least
-    ``BACKGROUND_CLEANUP_BYTES`` against a STEP/IGES nominal is, when a CPU core is free, read and
-    cleaned up in a second process while this one reads both files and prepares the CAD for distances
-    (all in ``reading``); ``clean-up`` is then the wait for it beyond that.
+    ``provenance.timings_s`` holds the wall time of each step in turn. A scan of more than
+    ``ALIGNMENT_SUBSET_POINTS`` finite points is aligned on the points that the clean-up of a random
+    subset of that many keeps; the deviations are of the points the clean-up of the whole scan keeps.
+    A scan file of at least ``BACKGROUND_CLEANUP_BYTES`` is, when a CPU core is free, read and cleaned
+    up in a second process while this one reads both files, prepares the CAD for distances (both in
+    ``reading``), cleans up the subset (``clean-up``) and aligns (``alignment``); ``clean-up`` then
+    includes the wait for the second process after the alignment. The results are the same either way.
     """
     from asbuilt.compare import (
         NominalSurface,
@@ -218,6 +242,7 @@ def inspect_scan(
     from asbuilt.register import align_scan_to_cad
     from asbuilt.report.models import InspectionModel
     from asbuilt.report.provenance import provenance
+    from asbuilt.segment import clean_scan
     from asbuilt.segment.cloud import StrayTest
 
     start = time.perf_counter()
@@ -226,17 +251,21 @@ def inspect_scan(
     scan_path, cad_path = Path(scan_path), Path(cad_path)
 
     def step(name: str, t0: float) -> float:
+        """Add the time since ``t0`` to step ``name`` (a step may run in parts) and report progress."""
         now = time.perf_counter()
-        timings[name] = now - t0
-        if progress is not None:
-            progress(_STEPS.index(name) + 1, len(_STEPS))
+        timings[name] = timings.get(name, 0.0) + now - t0
+        if progress is not None and _STEPS.index(name) + 1 > reported[0]:
+            reported[0] = _STEPS.index(name) + 1
+            progress(reported[0], len(_STEPS))
         return now
 
+    reported = [0]
+
     t = time.perf_counter()
-    background = cad_path.suffix.lower() in CAD_EXACT_FORMATS and scan_path.is_file() \
-        and scan_path.stat().st_size >= BACKGROUND_CLEANUP_BYTES and _core_free()
+    background = scan_path.is_file() and scan_path.stat().st_size >= BACKGROUND_CLEANUP_BYTES and _core_free()
+    cleanup_gen, subset_gen = gen.spawn(2)
     with _cleanup_running(scan_path, units, background=background, remove_plane=remove_plane, crop=crop,
-                          rng=gen.spawn(1)[0]) as cleaned:
+                          rng=cleanup_gen) as cleaned:
         with warnings_module.catch_warnings(record=True) as caught:
             warnings_module.simplefilter("always", AsbuiltWarning)
             scan = _read_scan(scan_path, units)
@@ -252,17 +281,44 @@ def inspect_scan(
             warnings.append(size_warning)
         surface = NominalSurface(nominal, exact=exact)
         t = step("reading", t)
-        cleanup = cleaned(scan.points_mm)
+        # A large scan is aligned on what the clean-up of a random subset keeps (the alignment uses 20k
+        # points at most) while the full clean-up, which decides the points the deviations cover, runs in
+        # the second process (or here, first). When the subset's clean-up kept points the full one
+        # excludes (sparse subsets hide a support plane among many stray points), or that alignment
+        # failed, the scan is aligned again on the full clean-up's points; so the result does not depend
+        # on where the full clean-up ran.
+        subset = _alignment_subset(scan.points_mm, subset_gen)
+        if subset is None or not background:
+            cleanup = cleaned(scan.points_mm)
+        alignment = None
+        if subset is not None:
+            try:
+                subset = subset[clean_scan(scan.points_mm[subset], remove_plane=remove_plane, crop=crop,
+                                           rng=subset_gen).keep]
+                t = step("clean-up", t)
+                alignment = align_scan_to_cad(scan.points_mm[subset], cad_mesh, initial=initial,
+                                              no_align=no_align, rng=gen)
+            except (InputError, RegistrationError) as exc:  # the full clean-up's points decide
+                log.info("the alignment on the clean-up of a subset failed (%s)", exc)
+            t = step("alignment", t)
+            if background:
+                cleanup = cleaned(scan.points_mm)
+                t = step("clean-up", t)  # the wait for the second process
+            excluded = float(np.mean(~cleanup.keep[subset])) if subset.size else 1.0
+            if alignment is not None and excluded > SUBSET_EXCLUDED_MAX:
+                log.info("the full clean-up excludes %.1f %% of the points the subset's kept", 100.0 * excluded)
+                alignment = None
+        if alignment is None:
+            if subset is not None:
+                log.info("aligning on the full clean-up's points")
+            t = step("clean-up", t)
+            alignment = align_scan_to_cad(scan.points_mm[cleanup.keep], cad_mesh, initial=initial,
+                                          no_align=no_align, rng=gen)
+            t = step("alignment", t)
     keep = cleanup.keep
-    t = step("clean-up", t)
-
-    alignment = align_scan_to_cad(
-        scan.points_mm[keep], cad_mesh, initial=initial, no_align=no_align, rng=gen,
-    )
     warnings += list(alignment.warnings)
     cad_from_scan = alignment.cad_from_scan
     points_cad = cad_from_scan.apply(scan.points_mm)
-    t = step("alignment", t)
 
     query = np.where(keep[:, None], points_cad, np.nan)
     with ThreadPoolExecutor(max_workers=1) as pool:

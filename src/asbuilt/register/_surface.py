@@ -320,8 +320,10 @@ def voxel_subsample(
     gen = _rng(rng)
     n = points_mm.shape[0]
     order = gen.permutation(n)
-    keys = np.floor((points_mm[order] - points_mm.min(axis=0)) / voxel_mm).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    cells = np.floor((points_mm[order] - points_mm.min(axis=0)) / voxel_mm).astype(np.int64)
+    # one int64 key per cell, ordered as the cells' rows are (numpy's row-wise unique sorts records, ~5x slower)
+    span = cells.max(axis=0) + 1
+    _, first = np.unique((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2], return_index=True)
     index = order[first]
     if max_points is not None and index.size > max_points:
         index = gen.choice(index, size=max_points, replace=False)

@@ -258,7 +258,7 @@ def align_scan_to_cad(
     voxel_mm: float | None = None,
     n_ransac: int = 3,
     candidate_points: int = 2000,
-    max_points: int = 50_000,
+    max_points: int = 20_000,
     min_fitness: float = 0.25,
     kernel: Kernel = "tukey",
     convergence_mm: float | None = None,
@@ -286,7 +286,9 @@ def align_scan_to_cad(
     candidate_points : int
         Scan points used to refine and score the hypotheses.
     max_points : int
-        Cap on the scan points of the final refinement (a random subset when the scan is larger).
+        Cap on the scan points of the final refinement (a random subset when the scan is larger). At
+        20k points the pose's noise is already far below the scan's (its error falls as 1/sqrt(points));
+        50k, the cap until 2026-12, gave the same benchmark results in 0.4 s more at a million points.
     min_fitness : float
         Below this share of scan points on the CAD surface the alignment is a failure.
     kernel : {"tukey", "huber", "none"}
@@ -391,7 +393,8 @@ def align_scan_to_cad(
     gap_coarse = float("inf") if second is None else float(scored.score[second] - scored.score[best])
     margin_coarse = 1.0 if second is None else _margin(scored, best, second)
 
-    # converge on a subset first: the full-resolution pass then needs only a few iterations
+    # converge on a subset first: the full-resolution pass then needs only a few iterations (on the same
+    # points when max_points <= MID_POINTS, the default: it polishes what the subset's stopping rule left)
     mid = full if full.shape[0] <= MID_POINTS else full[gen.choice(full.shape[0], MID_POINTS, replace=False)]
     mids = refine_batch(mid, surface, [coarse[k].cad_from_scan for k in tied], max_iterations=50,
                         tolerance_mm=final_tol, kernel=kernel, start_sigma_mm=tau)

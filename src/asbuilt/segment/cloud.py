@@ -109,6 +109,7 @@ def fit_support_plane(
     iterations: int = 2000,
     max_ransac_points: int = 50_000,
     max_planes: int = 2,
+    links: VoxelGroups | None = None,
 ) -> PlaneFit | None:
     """Find the plane the part stands on (RANSAC, as in source ``002_*``), or ``None`` if there is none.
 
@@ -127,11 +128,14 @@ def fit_support_plane(
 
     RANSAC runs on at most ``max_ransac_points`` random points; the tests, the least-squares refit
     and the band use all the points. ``threshold_mm`` should be at least the points' spacing
-    (:func:`clean_scan` passes their 8-neighbour distance).
+    (:func:`clean_scan` passes their 8-neighbour distance). ``links``, a :class:`VoxelGroups` of
+    (at least) the finite points in voxels of 1.5 ``threshold_mm``, saves grouping them again for
+    the piece test (:func:`clean_scan` shares one with :func:`main_cluster_mask`).
     """
     import open3d as o3d
 
     points, valid = _finite_rows(points_mm)
+    _check_links(links, 1.5 * threshold_mm, len(points))
     index = np.flatnonzero(valid)
     if index.size < 100:
         return None
@@ -159,7 +163,7 @@ def fit_support_plane(
         # stray points can only widen the others' footprint: when the plane passes with them, it passes
         if not rest.any() or _supports(plane_pts, points[rest], normal, offset, threshold_mm, gen):
             break
-        groups = VoxelGroups.of(points, rest, 1.5 * threshold_mm)
+        groups = VoxelGroups.of(points, rest, 1.5 * threshold_mm) if links is None else links.restrict(points, rest)
         labels = groups.connected_components()
         share = np.bincount(labels, weights=groups.counts) / groups.counts.sum()
         rest = groups.expand(share[labels] >= PIECE_SHARE)
@@ -173,16 +177,21 @@ def fit_support_plane(
         normal, offset = -normal, -offset
     # Refit by least squares on the points within the band and narrow the band to the plane's own noise
     # (4 robust sigmas), three times: the RANSAC radius is a search radius, and the bottom millimetres
-    # of the part's walls inside it would lift and tilt the fit.
+    # of the part's walls inside it would lift and tilt the fit. The plane is then moved to its points'
+    # median, so that the band is centred on the table even where those walls still lift the mean (on a
+    # noiseless table the band is narrower than that lift).
     band = threshold_mm
     for _ in range(3):
         plane_pts = valid_points[np.abs(valid_points @ normal + offset) <= band]
+        if len(plane_pts) < 3:
+            break
         centroid = plane_pts.mean(axis=0)
         fitted = np.linalg.svd(plane_pts - centroid, full_matrices=False)[2][2]
         normal = fitted if np.dot(fitted, normal) > 0 else -fitted
-        offset = -float(np.dot(normal, centroid))
-        residual = plane_pts @ normal + offset
-        spread = 4.0 * 1.4826 * float(np.median(np.abs(residual - np.median(residual))))
+        residual = (plane_pts - centroid) @ normal
+        centre = float(np.median(residual))
+        offset = -float(np.dot(normal, centroid)) - centre
+        spread = 4.0 * 1.4826 * float(np.median(np.abs(residual - centre)))
         band = float(min(threshold_mm, max(spread, 1e-6)))
     all_heights = np.where(valid, points @ normal + offset, np.nan)
     with np.errstate(invalid="ignore"):
@@ -219,6 +228,7 @@ def main_cluster_mask(
     *,
     eps_mm: float,
     choose: Literal["largest", "central"] = "largest",
+    links: VoxelGroups | None = None,
 ) -> np.ndarray:
     """(N,) bool: the points of one connected cluster (the most points, or the one nearest the centroid).
 
@@ -226,6 +236,8 @@ def main_cluster_mask(
     neighbouring cells (26-neighbourhood) are connected, so points closer than ``eps_mm / 2`` always
     are, points farther than ``sqrt(3) eps_mm`` never. This is single-linkage clustering like DBSCAN with
     ``min_points=1``, at the cost of a sort of the points instead of a radius search around each.
+    ``links``, a :class:`VoxelGroups` of (at least) the finite points in voxels of ``eps_mm / 2``,
+    saves that sort.
     """
     points, valid = _finite_rows(points_mm)
     keep = np.zeros(len(points), dtype=bool)
@@ -233,7 +245,8 @@ def main_cluster_mask(
         return keep
     if not (math.isfinite(eps_mm) and eps_mm > 0.0):
         raise InvalidValueError(f"main_cluster_mask: eps_mm must be a positive number, got {eps_mm}")
-    groups = VoxelGroups.of(points, valid, 0.5 * eps_mm)
+    _check_links(links, 0.5 * eps_mm, len(points))
+    groups = VoxelGroups.of(points, valid, 0.5 * eps_mm) if links is None else links.restrict(points, valid)
     labels = groups.connected_components()
     sizes = np.bincount(labels, weights=groups.counts)
     if choose == "largest":
@@ -255,6 +268,15 @@ def crop_box_mask(points_mm: npt.ArrayLike, min_mm: npt.ArrayLike, max_mm: npt.A
         raise InputError(f"crop box: max {high.tolist()} must exceed min {low.tolist()} on every axis")
     with np.errstate(invalid="ignore"):
         return valid & np.all((points >= low) & (points <= high), axis=1)
+
+
+def _check_links(links: VoxelGroups | None, voxel_mm: float, count: int) -> None:
+    """A shared grouping must be of these points and in voxels of the size the caller links through."""
+    if links is not None and (links.group.shape[0] != count or not math.isclose(links.voxel_mm, voxel_mm)):
+        raise InvalidValueError(
+            f"links: expected a VoxelGroups of {count} points in voxels of {voxel_mm:.6g} mm, got one of "
+            f"{links.group.shape[0]} points in voxels of {links.voxel_mm:.6g} mm"
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -322,9 +344,11 @@ def clean_scan(
     if not keep.any():
         raise InputError("no scan point lies inside the crop box", hint="check --crop (mm, scan frame)")
     scale = float(spacing_mm) if spacing_mm is not None else neighbourhood_scale_mm(points[keep])
+    # the plane's piece test and the main cluster link points through the same voxels (1.5 scales): grouped once
+    links = VoxelGroups.of(points, keep, 1.5 * scale)
     plane = None
     if remove_plane:
-        plane = fit_support_plane(np.where(keep[:, None], points, np.nan), threshold_mm=scale, rng=rng)
+        plane = fit_support_plane(np.where(keep[:, None], points, np.nan), threshold_mm=scale, rng=rng, links=links)
         if plane is not None:
             reasons["support_plane"] = int((keep & plane.inlier_mask).sum())
             keep &= ~plane.inlier_mask
@@ -336,7 +360,7 @@ def clean_scan(
     reasons["outlier"] = int((keep & ~inliers).sum())
     keep &= inliers
     if keep.sum() > 10:
-        cluster = main_cluster_mask(np.where(keep[:, None], points, np.nan), eps_mm=3.0 * scale)
+        cluster = main_cluster_mask(np.where(keep[:, None], points, np.nan), eps_mm=3.0 * scale, links=links)
         reasons["clutter"] = int((keep & ~cluster).sum())
         keep &= cluster
     if not keep.any():
@@ -361,6 +385,8 @@ class VoxelGroups:
         Points in each voxel.
     span : (3,) int64
         Cells along x, y, z (keys are ``(x * span_y + y) * span_z + z``).
+    voxel_mm : float
+        Edge of the voxels (mm).
     """
 
     centroids: np.ndarray
@@ -368,6 +394,7 @@ class VoxelGroups:
     keys: np.ndarray
     counts: np.ndarray
     span: np.ndarray
+    voxel_mm: float
 
     @classmethod
     def of(cls, points: np.ndarray, include: np.ndarray, voxel_mm: float) -> VoxelGroups:
@@ -386,7 +413,27 @@ class VoxelGroups:
                                 for k in range(3)])
         group = np.full(len(points), -1, dtype=np.int64)
         group[index] = inverse
-        return cls(sums / counts[:, None], group, keys, counts, span)
+        return cls(sums / counts[:, None], group, keys, counts, span, float(voxel_mm))
+
+    def restrict(self, points: np.ndarray, include: np.ndarray) -> VoxelGroups:
+        """The same voxels for only the ``include``-d rows of ``points`` (N, 3), the points grouped here.
+
+        Rows not grouped here stay out; voxels left empty are dropped. The voxel grid stays this one's
+        (:meth:`of` of the subset would put its corner at the subset's lowest point), and no sort is needed:
+        ~0.05 s instead of ~0.2 s at a million points.
+        """
+        member = np.flatnonzero(include & (self.group >= 0))
+        voxel = self.group[member]
+        counts = np.bincount(voxel, minlength=self.keys.size)
+        occupied = counts > 0
+        renumber = np.cumsum(occupied) - 1
+        inverse = renumber[voxel]
+        counts = counts[occupied]
+        sums = np.column_stack([np.bincount(inverse, weights=points[member, k], minlength=counts.size)
+                                for k in range(3)])
+        group = np.full(len(points), -1, dtype=np.int64)
+        group[member] = inverse
+        return VoxelGroups(sums / counts[:, None], group, self.keys[occupied], counts, self.span, self.voxel_mm)
 
     def _column(self, dx: int, dy: int) -> tuple[np.ndarray, np.ndarray]:
         """For each voxel, where the column of cells (x+dx, y+dy, z-1..z+1) would start in ``keys``.
@@ -539,16 +586,56 @@ def neighbourhood_scale_mm(points_mm: np.ndarray, *, neighbour: int = 8, sample:
     Unlike the nearest-neighbour spacing it does not shrink where several overlapping views put
     points close together, so it suits voxel and cluster sizes.
     """
-    from scipy.spatial import cKDTree
-
     points = points_mm[finite_rows(points_mm)]
     if len(points) <= neighbour:
         raise InputError(f"need more than {neighbour} points to estimate the point spacing, got {len(points)}")
-    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
     gen = np.random.default_rng(rng)
     probe = points[gen.choice(len(points), size=min(sample, len(points)), replace=False)]
-    distance, _ = tree.query(probe, k=neighbour + 1)
-    return float(np.median(distance[:, neighbour]))
+    return _median_neighbour_distance(points, probe, neighbour)
+
+
+#: entries of the membership table of _median_neighbour_distance (16 MB of bools; a power of two)
+_KEY_TABLE_SIZE = 2**24
+
+
+def _median_neighbour_distance(points: np.ndarray, probe: np.ndarray, neighbour: int) -> float:
+    """Median over the probes (some of the finite ``points``) of the distance to their ``neighbour``-th
+    nearest other point.
+
+    The same value as from a k-d tree over all the points (a probe is its own 0th neighbour), from a
+    tree over only the points in the 3x3x3 grid cells around each probe: a tree over a million points
+    takes 0.3 s to build, this ~0.1 s. With cells of size h every point within h of a probe lies in
+    its block, so a distance found within h is exact, and the probes without ``neighbour`` points
+    within h are farther: once more than half the probes have theirs, the median is known. h starts
+    at 1.5 times the probes' median nearest-neighbour distance in a 1-in-16 subset (about the full
+    set's 16th neighbour's) and doubles while too few are found (sparse scans, duplicates).
+    """
+    from scipy.spatial import cKDTree
+
+    if len(points) <= 150 * len(probe):  # up to ~300k points the tree over all of them is as fast
+        return float(np.median(cKDTree(points).query(probe, k=neighbour + 1)[0][:, neighbour]))
+    cell = 1.5 * float(np.median(cKDTree(points[::16]).query(probe, k=1)[0]))
+    lowest = np.array([points[:, k].min() for k in range(3)])  # column by column: see VoxelGroups.of
+    extent = np.array([points[:, k].max() for k in range(3)]) - lowest
+    offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    while True:
+        if not cell > 0.0 or np.prod(extent / cell + 3.0) > 2.0**62:  # all duplicates, or keys overflowing
+            cell = float(np.linalg.norm(extent)) + 1.0
+        span = np.floor(extent / cell).astype(np.int64) + 3  # cells 1..n and a free layer on each side
+        point_cells = np.floor((points - lowest) / cell).astype(np.int64) + 1
+        probe_cells = np.floor((probe - lowest) / cell).astype(np.int64) + 1
+        point_key = (point_cells[:, 0] * span[1] + point_cells[:, 1]) * span[2] + point_cells[:, 2]
+        blocks = probe_cells[:, None, :] + offsets[None, :, :]
+        # the blocks' cells as bits of a 2**24 table of keys modulo its size: a point whose key shares a bit
+        # with a block's comes along too (~0.3 % of them; harmless, the tree only gains points)
+        table = np.zeros(_KEY_TABLE_SIZE, dtype=bool)
+        table[((blocks[..., 0] * span[1] + blocks[..., 1]) * span[2] + blocks[..., 2]) & (_KEY_TABLE_SIZE - 1)] = True
+        near = points[table[point_key & (_KEY_TABLE_SIZE - 1)]]
+        distance = np.asarray(cKDTree(near).query(probe, k=neighbour + 1, distance_upper_bound=cell)[0])
+        distance = distance[:, neighbour] if distance.ndim == 2 else distance
+        if 2 * int(np.count_nonzero(distance <= cell)) > len(probe) + 1:
+            return float(np.median(np.where(distance <= cell, distance, np.inf)))
+        cell *= 2.0
 
 
 def estimate_spacing_mm(points_mm: np.ndarray, *, sample: int = 2000, rng: int = 0) -> float:
