@@ -46,6 +46,11 @@ HUBER_K = 1.345
 SCALE_QUANTILE = 0.25
 #: iterations also end when a step moves the scan by less than this share of the residuals' scale
 STEP_PER_SIGMA = 1e-3
+#: ... or when it changes the fitted residuals (RMS over the weights) by less than this share of the fit's
+#: standard error, sigma / sqrt(sum of weights): along a direction the data hardly constrain (a
+#: tessellated cylinder's spin) the noise moves the pose by ~0.02 mm per iteration and the step rule never
+#: ends it, while the residuals change by 0.5-0.9 standard errors
+CHANGE_PER_STANDARD_ERROR = 1.0
 SCALE_FACTOR = 1.0 / 0.31864  # the half-normal's lower quartile is 0.31864 sigma
 #: inliers are the points within INLIER_SIGMAS robust sigmas (and within max_correspondence_mm).
 INLIER_SIGMAS = 3.0
@@ -197,6 +202,7 @@ def _irls(
     plane = np.empty((K, n))
     distance = np.empty((K, n))
     sigma = np.empty(K)
+    noise = np.empty(K)  # the residuals' robust scale, not floored at min_sigma_mm
 
     def evaluate(active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         q = np.matmul(p[None], R[active].transpose(0, 2, 1)) + b[active][:, None, :]
@@ -204,7 +210,8 @@ def _irls(
         k = int(active.sum())
         plane[active] = found.plane_mm.reshape(k, n)
         distance[active] = found.distance_mm.reshape(k, n)
-        sigma[active] = np.maximum(SCALE_FACTOR * np.quantile(distance[active], SCALE_QUANTILE, axis=1), min_sigma_mm)
+        noise[active] = SCALE_FACTOR * np.quantile(distance[active], SCALE_QUANTILE, axis=1)
+        sigma[active] = np.maximum(noise[active], min_sigma_mm)
         return q, found.normals.reshape(k, n, 3)
 
     active = np.ones(K, dtype=bool)
@@ -238,7 +245,13 @@ def _irls(
         step = np.linalg.norm(shift, axis=1) + length * np.linalg.norm(omega, axis=1)
         # on noisy data re-weighting keeps nudging the pose: steps below a thousandth of the noise lie far
         # inside the pose's own uncertainty (~sigma / sqrt(n)) and end the iterations too
-        done = (step < np.maximum(tolerance_mm, STEP_PER_SIGMA * sigma[idx])) & (annealed <= sigma[idx])
+        # the step's change of the weighted point-to-plane residuals (RMS, mm) in the linearised model; on
+        # noiseless data the unfloored scale is ~0, so only the step rule ends the iterations there
+        weight = w.sum(axis=1)
+        change = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", delta, H, delta), 0.0) / np.maximum(weight, 1e-300))
+        settled = (step < np.maximum(tolerance_mm, STEP_PER_SIGMA * sigma[idx])) \
+            | (change < CHANGE_PER_STANDARD_ERROR * noise[idx] / np.sqrt(np.maximum(weight, 1.0)))
+        done = settled & (annealed <= sigma[idx])
         converged[idx[done]] = True
         active[idx[done]] = False
     evaluate(np.ones(K, dtype=bool))
@@ -389,7 +402,8 @@ def refine(
         Iteration limit.
     tolerance_mm : float
         Stop when an update moves the scan by less than this (translation plus rotation times the CAD's
-        half-diagonal), mm, or by less than ``STEP_PER_SIGMA`` times the residuals' robust scale. The
+        half-diagonal), mm, or by less than ``STEP_PER_SIGMA`` times the residuals' robust scale, or when
+        it changes the residuals by less than ``CHANGE_PER_STANDARD_ERROR`` standard errors of the fit. The
         default converges to well below a micrometre on noiseless data.
     min_sigma_mm : float
         Floor of the robust scale (mm): a scanner resolution below which residuals are not told apart.
