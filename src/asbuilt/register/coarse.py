@@ -151,14 +151,14 @@ def _feature_matches(scan_feature: Any, cad_feature: Any) -> np.ndarray:
 
     As in ``registration_ransac_based_on_feature_matching(mutual_filter=True)``: the mutual nearest
     neighbours when they are at least a tenth of the scan points, else every scan point's nearest CAD
-    feature. The nearest features come from the full matrix of squared distances (one matrix product:
-    ~0.02 s for 2500 x 2500 33-bin features, where two k-d trees in 33 dimensions took 0.15 s).
+    feature.
     """
+    from scipy.spatial import cKDTree
+
     fs = np.asarray(scan_feature.data, dtype=np.float64).T
     fc = np.asarray(cad_feature.data, dtype=np.float64).T
-    squared = np.einsum("ij,ij->i", fs, fs)[:, None] + np.einsum("ij,ij->i", fc, fc)[None, :] - 2.0 * (fs @ fc.T)
-    scan_to_cad = np.argmin(squared, axis=1)
-    cad_to_scan = np.argmin(squared, axis=0)
+    _, scan_to_cad = cKDTree(fc).query(fs)
+    _, cad_to_scan = cKDTree(fs).query(fc)
     rows = np.arange(fs.shape[0])
     mutual = cad_to_scan[scan_to_cad] == rows
     if mutual.sum() >= 0.1 * fs.shape[0]:
