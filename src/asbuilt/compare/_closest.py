@@ -291,8 +291,8 @@ class MeshQuery:
         tri_id = self._scene_ids[answer["primitive_ids"].numpy().astype(np.int64)]
         # Most queries project into the inside of their triangle: the foot is that projection and the signed
         # distance the height above the face, both in float64 from one corner, the face normal and the dual
-        # basis (~4x cheaper than the full closest-point solve). The others, whose closest point is on an
-        # edge or a corner, are solved in full and may move to a neighbouring triangle (see _walk).
+        # basis (400k queries: 0.95 -> 0.80 s, Open3D's search 0.55 s of it). The others, whose closest point
+        # is on an edge or a corner, are solved in full and may move to a neighbouring triangle (see _walk).
         relative = q - self.vertices_c[self.tri[tri_id, 0]]
         v = _dot(relative, self.dual_b[tri_id])
         w = _dot(relative, self.dual_c[tri_id])

@@ -603,8 +603,8 @@ def _median_neighbour_distance(points: np.ndarray, probe: np.ndarray, neighbour:
     nearest other point.
 
     The same value as from a k-d tree over all the points (a probe is its own 0th neighbour), from a
-    tree over only the points in the 3x3x3 grid cells around each probe: a tree over a million points
-    takes 0.3 s to build, this ~0.1 s. With cells of size h every point within h of a probe lies in
+    tree over only the points in the 3x3x3 grid cells around each probe: at a million points 0.17 s
+    instead of 0.3 s. With cells of size h every point within h of a probe lies in
     its block, so a distance found within h is exact, and the probes without ``neighbour`` points
     within h are farther: once more than half the probes have theirs, the median is known. h starts
     at 1.5 times the probes' median nearest-neighbour distance in a 1-in-16 subset (about the full
