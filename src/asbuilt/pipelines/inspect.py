@@ -250,16 +250,17 @@ def inspect_scan(
     gen = np.random.default_rng(rng)
     scan_path, cad_path = Path(scan_path), Path(cad_path)
 
+    reported = 0  # steps reported to ``progress`` so far
+
     def step(name: str, t0: float) -> float:
         """Add the time since ``t0`` to step ``name`` (a step may run in parts) and report progress."""
+        nonlocal reported
         now = time.perf_counter()
         timings[name] = timings.get(name, 0.0) + now - t0
-        if progress is not None and _STEPS.index(name) + 1 > reported[0]:
-            reported[0] = _STEPS.index(name) + 1
-            progress(reported[0], len(_STEPS))
+        if progress is not None and _STEPS.index(name) + 1 > reported:
+            reported = _STEPS.index(name) + 1
+            progress(reported, len(_STEPS))
         return now
-
-    reported = [0]
 
     t = time.perf_counter()
     background = scan_path.is_file() and scan_path.stat().st_size >= BACKGROUND_CLEANUP_BYTES and _core_free()
@@ -298,20 +299,18 @@ def inspect_scan(
                 t = step("clean-up", t)
                 alignment = align_scan_to_cad(scan.points_mm[subset], cad_mesh, initial=initial,
                                               no_align=no_align, rng=gen)
-            except (InputError, RegistrationError) as exc:  # the full clean-up's points decide
-                log.info("the alignment on the clean-up of a subset failed (%s)", exc)
+            except (InputError, RegistrationError) as exc:  # the full clean-up's points decide below
+                log.info("the alignment on the clean-up of a subset failed (%s); aligning on the full "
+                         "clean-up's points", exc)
             t = step("alignment", t)
             if background:
-                cleanup = cleaned(scan.points_mm)
-                t = step("clean-up", t)  # the wait for the second process
-            excluded = float(np.mean(~cleanup.keep[subset])) if subset.size else 1.0
-            if alignment is not None and excluded > SUBSET_EXCLUDED_MAX:
-                log.info("the full clean-up excludes %.1f %% of the points the subset's kept", 100.0 * excluded)
+                cleanup = cleaned(scan.points_mm)  # the wait for the second process
+            if alignment is not None and float(np.mean(~cleanup.keep[subset])) > SUBSET_EXCLUDED_MAX:
+                log.info("the full clean-up excludes more than %.0f %% of the points the subset's kept; aligning "
+                         "on the full clean-up's points", 100.0 * SUBSET_EXCLUDED_MAX)
                 alignment = None
+        t = step("clean-up", t)
         if alignment is None:
-            if subset is not None:
-                log.info("aligning on the full clean-up's points")
-            t = step("clean-up", t)
             alignment = align_scan_to_cad(scan.points_mm[cleanup.keep], cad_mesh, initial=initial,
                                           no_align=no_align, rng=gen)
             t = step("alignment", t)

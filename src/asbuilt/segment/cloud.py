@@ -586,56 +586,16 @@ def neighbourhood_scale_mm(points_mm: np.ndarray, *, neighbour: int = 8, sample:
     Unlike the nearest-neighbour spacing it does not shrink where several overlapping views put
     points close together, so it suits voxel and cluster sizes.
     """
+    from scipy.spatial import cKDTree
+
     points = points_mm[finite_rows(points_mm)]
     if len(points) <= neighbour:
         raise InputError(f"need more than {neighbour} points to estimate the point spacing, got {len(points)}")
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
     gen = np.random.default_rng(rng)
     probe = points[gen.choice(len(points), size=min(sample, len(points)), replace=False)]
-    return _median_neighbour_distance(points, probe, neighbour)
-
-
-#: entries of the membership table of _median_neighbour_distance (16 MB of bools; a power of two)
-_KEY_TABLE_SIZE = 2**24
-
-
-def _median_neighbour_distance(points: np.ndarray, probe: np.ndarray, neighbour: int) -> float:
-    """Median over the probes (some of the finite ``points``) of the distance to their ``neighbour``-th
-    nearest other point.
-
-    The same value as from a k-d tree over all the points (a probe is its own 0th neighbour), from a
-    tree over only the points in the 3x3x3 grid cells around each probe: at a million points 0.17 s
-    instead of 0.3 s. With cells of size h every point within h of a probe lies in
-    its block, so a distance found within h is exact, and the probes without ``neighbour`` points
-    within h are farther: once more than half the probes have theirs, the median is known. h starts
-    at 1.5 times the probes' median nearest-neighbour distance in a 1-in-16 subset (about the full
-    set's 16th neighbour's) and doubles while too few are found (sparse scans, duplicates).
-    """
-    from scipy.spatial import cKDTree
-
-    if len(points) <= 150 * len(probe):  # up to ~300k points the tree over all of them is as fast
-        return float(np.median(cKDTree(points).query(probe, k=neighbour + 1)[0][:, neighbour]))
-    cell = 1.5 * float(np.median(cKDTree(points[::16]).query(probe, k=1)[0]))
-    lowest = np.array([points[:, k].min() for k in range(3)])  # column by column: see VoxelGroups.of
-    extent = np.array([points[:, k].max() for k in range(3)]) - lowest
-    offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-    while True:
-        if not cell > 0.0 or np.prod(extent / cell + 3.0) > 2.0**62:  # all duplicates, or keys overflowing
-            cell = float(np.linalg.norm(extent)) + 1.0
-        span = np.floor(extent / cell).astype(np.int64) + 3  # cells 1..n and a free layer on each side
-        point_cells = np.floor((points - lowest) / cell).astype(np.int64) + 1
-        probe_cells = np.floor((probe - lowest) / cell).astype(np.int64) + 1
-        point_key = (point_cells[:, 0] * span[1] + point_cells[:, 1]) * span[2] + point_cells[:, 2]
-        blocks = probe_cells[:, None, :] + offsets[None, :, :]
-        # the blocks' cells as bits of a 2**24 table of keys modulo its size: a point whose key shares a bit
-        # with a block's comes along too (~0.3 % of them; harmless, the tree only gains points)
-        table = np.zeros(_KEY_TABLE_SIZE, dtype=bool)
-        table[((blocks[..., 0] * span[1] + blocks[..., 1]) * span[2] + blocks[..., 2]) & (_KEY_TABLE_SIZE - 1)] = True
-        near = points[table[point_key & (_KEY_TABLE_SIZE - 1)]]
-        distance = np.asarray(cKDTree(near).query(probe, k=neighbour + 1, distance_upper_bound=cell)[0])
-        distance = distance[:, neighbour] if distance.ndim == 2 else distance
-        if 2 * int(np.count_nonzero(distance <= cell)) > len(probe) + 1:
-            return float(np.median(np.where(distance <= cell, distance, np.inf)))
-        cell *= 2.0
+    distance, _ = tree.query(probe, k=neighbour + 1)
+    return float(np.median(distance[:, neighbour]))
 
 
 def estimate_spacing_mm(points_mm: np.ndarray, *, sample: int = 2000, rng: int = 0) -> float:
