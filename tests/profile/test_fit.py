@@ -165,6 +165,27 @@ def test_rectangle_sides_sit_on_the_straight_edges_not_on_a_run_of_stray_points(
     assert abs(m.bbox["width_mm"] - 140) < 0.02 and abs(m.bbox["height_mm"] - 40) < 0.02
 
 
+def test_a_tab_seen_only_by_colour_in_a_half_resolution_colour_photo_does_not_set_a_side(
+        rng: np.random.Generator) -> None:
+    """A 120 x 80 mm plate whose bottom side carries a 4 mm run standing 2 mm (20 px) out: the mask went into
+    a shadow as dark as the part, and the points there were placed by colour alone in a JPEG (held-out
+    photo 6464/11: width +1.89 %, the worst of 12 seeds). Flagged ``unsure`` with most of that side's
+    points, it does not set the side; located by luminance, the same run is a tab of the part and does."""
+    px = 0.1
+    corners = np.array([[0, 0], [30, 0], [30, -2.0], [34, -2.0], [34, 0], [120, 0], [120, 80], [0, 80.0]])
+    ring = np.vstack([p + np.linspace(0, 1, max(2, round(np.linalg.norm(q - p) / px)), endpoint=False)[:, None]
+                      * (q - p) for p, q in zip(corners, np.roll(corners, -1, axis=0), strict=True)])
+    ring += rng.normal(0, 0.01, ring.shape)
+    bottom = ring[:, 1] < 0.05
+    unsure = bottom & ((ring[:, 1] < -0.05) | (rng.uniform(size=len(ring)) < 0.7))
+    assert abs(measure_profile(ring, [], pixel_mm=px).bbox["height_mm"] - 82.0) < 0.02  # a tab: the part's
+    m = measure_profile(ring, [], pixel_mm=px, unsure=unsure)
+    assert abs(m.bbox["height_mm"] - 80.0) < 0.02 and abs(m.bbox["width_mm"] - 120.0) < 0.02
+    # the flags follow the points when the outline is given clockwise
+    flipped = measure_profile(ring[::-1], [], pixel_mm=px, unsure=unsure[::-1])
+    assert abs(flipped.bbox["height_mm"] - 80.0) < 0.02
+
+
 def test_a_folded_shallow_run_is_not_sampled_the_long_way_round(rng: np.random.Generator) -> None:
     """A short run of edge points that doubles back on itself (points read at two heights slide along the
     edge past each other) fitted as an arc keeps the run's own small sweep: a which-side test on its

@@ -222,7 +222,8 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
                        if len(hr.points_px) >= 12]
             try:
                 measured = measure_profile(mm, hole_mm, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
-                                           pixel_mm=ref.mapping.mm_per_px)
+                                           pixel_mm=ref.mapping.mm_per_px,
+                                           unsure=None if full_colour else o.by_colour[kept])
             except InvalidValueError as exc:
                 warnings.append(f"a region was skipped: {exc} (a speck or a shadow's strip, not a part)")
                 continue

@@ -105,6 +105,7 @@ class MeasuredObject:
 
 
 MIN_SIDE_POINTS = 3  # a rectangle's side reaches no farther out than its this-many-th outermost edge point
+SURE_MIN = 30  # ... counted over the points not flagged unsure when there are at least this many (see _min_rect)
 SNAP_DEG = 1.0  # the rectangle turns onto a long straight edge this close to one of its sides ...
 SNAP_SHARE = 0.3  # ... at least this share of the side long
 
@@ -142,7 +143,8 @@ def _ccw(ring: np.ndarray, ccw: bool) -> np.ndarray:
 
 
 def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm: float = 0.0,
-              min_support: float = 0.2, edges: list[tuple[np.ndarray, float]] | None = None) -> dict[str, Any]:
+              min_support: float = 0.2, edges: list[tuple[np.ndarray, float]] | None = None,
+              unsure: np.ndarray | None = None) -> dict[str, Any]:
     """The minimum-area rectangle of ``points`` (N, 2) mm, each side moved onto the straight edge along it.
 
     The rectangle of the fitted profile is set by its outermost points, and a run of stray edge points
@@ -161,6 +163,13 @@ def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm
     up to three bands out over a straight edge that holds 40 % of the side's points, the side starts from
     that edge (:func:`_edge_under_strays`).
 
+    ``unsure`` (M,) bool flags the edge points located by colour alone in a photo whose colour is at half
+    resolution (a JPEG's 4:2:0): their place is only as good as its 16 px colour blocks, and a run of them
+    can follow the mask out into a shadow as dark as the part. The outermost-point limit above is then
+    taken over the other points, so such a run sets no side (held-out photo 6464/11: 40 points 20 px out in
+    the shadow set the width, +1.89 %; -0.12 % now; 5050/27: height +1.02 -> +0.03 %). With fewer than
+    ``SURE_MIN`` other points, all count.
+
     ``edges`` are the straight edges' own directions and lengths (:func:`_edge_directions`): the
     rectangle turns onto the longest of them within ``SNAP_DEG`` of one of its sides and at least
     ``SNAP_SHARE`` of it long. The minimum-area rectangle's angle follows the outermost points and
@@ -173,7 +182,7 @@ def _min_rect(points: np.ndarray, edge_points: np.ndarray | None = None, band_mm
     if edges:
         rect = _snapped(rect, np.asarray(points, dtype=np.float64), edges)
     if edge_points is not None and band_mm > 0.0:
-        rect = _sides_on_edges(rect, np.asarray(edge_points, dtype=np.float64), band_mm, min_support)
+        rect = _sides_on_edges(rect, np.asarray(edge_points, dtype=np.float64), band_mm, min_support, unsure)
     e1, e2 = rect[1] - rect[0], rect[2] - rect[1]
     l1, l2 = float(np.linalg.norm(e1)), float(np.linalg.norm(e2))
     width_vec = e1 if l1 >= l2 else e2
@@ -258,7 +267,8 @@ def _edge_under_strays(depth: np.ndarray, outer: float, band_mm: float, side_poi
     return level
 
 
-def _sides_on_edges(rect: np.ndarray, edge_points: np.ndarray, band_mm: float, min_support: float) -> np.ndarray:
+def _sides_on_edges(rect: np.ndarray, edge_points: np.ndarray, band_mm: float, min_support: float,
+                    unsure: np.ndarray | None = None) -> np.ndarray:
     """Corners (4, 2) of ``rect`` after moving each side along its outward normal (see :func:`_min_rect`)."""
     centre = rect.mean(axis=0)
     u = (rect[1] - rect[0]) / max(float(np.linalg.norm(rect[1] - rect[0])), 1e-12)
@@ -267,14 +277,17 @@ def _sides_on_edges(rect: np.ndarray, edge_points: np.ndarray, band_mm: float, m
     r = (rect - centre) @ np.column_stack([u, v])
     bounds = [float(r[:, 0].min()), float(r[:, 0].max()), float(r[:, 1].min()), float(r[:, 1].max())]
     spacing = max(float(np.median(np.linalg.norm(np.diff(edge_points, axis=0), axis=1))), 1e-12)
+    counted = None if unsure is None or int((~unsure).sum()) < SURE_MIN else ~unsure
     for k, (axis, sign) in enumerate(((0, -1.0), (0, 1.0), (1, -1.0), (1, 1.0))):
         depth = sign * q[:, axis]  # distance outwards along this side's normal
         along = q[:, 1 - axis]
         # the fitted profile's junctions may reach beyond every located edge point (short noisy lines
         # meeting far out); the part does not: no side lies beyond them by more than half a pixel, and
-        # one or two points standing out alone are strays, not the part's edge
-        third = float(np.partition(depth, -MIN_SIDE_POINTS)[-MIN_SIDE_POINTS]) if len(depth) >= MIN_SIDE_POINTS \
-            else float(depth.max())
+        # one or two points standing out alone are strays, not the part's edge; nor are points placed by
+        # colour alone in a half-resolution colour photo (``unsure``), however many
+        sure = depth if counted is None else depth[counted]
+        third = float(np.partition(sure, -MIN_SIDE_POINTS)[-MIN_SIDE_POINTS]) if len(sure) >= MIN_SIDE_POINTS \
+            else float(sure.max())
         outer = min(sign * bounds[k], third + band_mm / 12.0)
         side_len = bounds[3 - 2 * axis] - bounds[2 - 2 * axis]
         edge_level = _edge_under_strays(depth, outer, band_mm, side_len / spacing)
@@ -296,7 +309,7 @@ def _sides_on_edges(rect: np.ndarray, edge_points: np.ndarray, band_mm: float, m
 
 def measure_profile(outline_mm: np.ndarray, holes: list[HoleEdge], *,
                     tolerance_mm: float | None = None, scale_rel_uncertainty: float = 0.0,
-                    pixel_mm: float = 0.0) -> MeasuredObject:
+                    pixel_mm: float = 0.0, unsure: np.ndarray | None = None) -> MeasuredObject:
     """Fit primitives and compute the dimensions of one part.
 
     Parameters
@@ -325,13 +338,20 @@ def measure_profile(outline_mm: np.ndarray, holes: list[HoleEdge], *,
         points, but the located edge also wanders slowly, by up to ~0.3 px over tens of pixels (the part's
         texture, a shadow narrower than the blur beside the edge); a chord tolerance under half a pixel
         would read that wander as shape and split a straight edge into short lines and shallow arcs.
+    unsure : (N,) bool, optional
+        Outline points located by colour alone in a photo whose colour is at half resolution: they set no
+        side of the rectangle by themselves (see :func:`_min_rect`).
 
     Raises
     ------
     InvalidValueError
         The primitives fitted enclose nothing (two lines along a sliver a few tolerances wide).
     """
-    outline = _ccw(np.asarray(outline_mm, dtype=np.float64), True)
+    given = np.asarray(outline_mm, dtype=np.float64)
+    outline = _ccw(given, True)
+    if unsure is not None:
+        unsure = np.asarray(unsure, dtype=bool)
+        unsure = unsure if outline is given else unsure[::-1]
     sigma = noise_mm(outline)
     floor = max(0.05, 0.5 * float(pixel_mm))
     tol = float(tolerance_mm) if tolerance_mm is not None else max(floor, 6.0 * sigma)
@@ -419,7 +439,8 @@ def measure_profile(outline_mm: np.ndarray, holes: list[HoleEdge], *,
         poly = poly.buffer(0)
     area = float(poly.area)
     perimeter = float(sum(_length(p.shape) for p in prims))
-    bbox = _min_rect(fitted_ring, outline, band_mm=6.0 * float(pixel_mm), edges=_edge_directions(outline, prims))
+    bbox = _min_rect(fitted_ring, outline, band_mm=6.0 * float(pixel_mm), edges=_edge_directions(outline, prims),
+                     unsure=unsure)
     n_edge = max(1, len(outline) // 4)
     sig_edge = sigma / math.sqrt(n_edge)
     departure = _departure_mm(outline, fitted_ring)
