@@ -184,6 +184,8 @@ def test_a_tab_seen_only_by_colour_in_a_half_resolution_colour_photo_does_not_se
     # the flags follow the points when the outline is given clockwise
     flipped = measure_profile(ring[::-1], [], pixel_mm=px, unsure=unsure[::-1])
     assert abs(flipped.bbox["height_mm"] - 80.0) < 0.02
+    with pytest.raises(InvalidValueError, match="unsure has"):
+        measure_profile(ring, [], pixel_mm=px, unsure=unsure[:-1])
 
 
 def test_a_folded_shallow_run_is_not_sampled_the_long_way_round(rng: np.random.Generator) -> None:

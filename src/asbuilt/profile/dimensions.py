@@ -345,13 +345,17 @@ def measure_profile(outline_mm: np.ndarray, holes: list[HoleEdge], *,
     Raises
     ------
     InvalidValueError
-        The primitives fitted enclose nothing (two lines along a sliver a few tolerances wide).
+        The primitives fitted enclose nothing (two lines along a sliver a few tolerances wide), or ``unsure``
+        does not hold one flag per outline point.
     """
     given = np.asarray(outline_mm, dtype=np.float64)
     outline = _ccw(given, True)
     if unsure is not None:
-        unsure = np.asarray(unsure, dtype=bool)
-        unsure = unsure if outline is given else unsure[::-1]
+        unsure = np.asarray(unsure, dtype=bool).reshape(-1)
+        if len(unsure) != len(given):
+            raise InvalidValueError(f"measure_profile: unsure has {len(unsure)} flags for {len(given)} outline points")
+        if outline is not given:  # _ccw returns the ring itself unless it reversed it
+            unsure = unsure[::-1]
     sigma = noise_mm(outline)
     floor = max(0.05, 0.5 * float(pixel_mm))
     tol = float(tolerance_mm) if tolerance_mm is not None else max(floor, 6.0 * sigma)
