@@ -49,6 +49,19 @@ def test_noisy_circle_radius_within_noise(rng: np.random.Generator) -> None:
     assert abs(f.radius_mm - 5.0) < 4 * sigma / math.sqrt(n)  # k = 4
 
 
+def test_nearly_straight_runs_fit_a_circle_as_well_as_their_noise(rng: np.random.Generator) -> None:
+    """20 mm runs of a 20 m circle, 0.007 mm of noise, at a slant (straight edges the primitive fitter tries
+    as arcs): the Gauss-Newton steps' normal equations are too poorly conditioned to solve by hand there,
+    and every fit must still converge (solved by hand, 5 of these 20 went off to radii of km with
+    residuals of metres)."""
+    turn = np.array([[math.cos(0.5), -math.sin(0.5)], [math.sin(0.5), math.cos(0.5)]])
+    for _ in range(20):
+        t = np.linspace(-0.0005, 0.0005, 170)
+        radius = 20000.0 + rng.normal(0, 0.007, t.size)
+        points = np.column_stack([radius * np.sin(t), radius * np.cos(t) - 20000.0]) @ turn.T + [40.0, 25.0]
+        assert fit_circle(points).rms_mm < 0.014
+
+
 def test_rounded_rectangle_primitives(rng: np.random.Generator) -> None:
     pts = _rounded_rect(100.0, 60.0, 10.0, 0.1) + rng.normal(0, 0.005, (1, 2)) * 0
     noisy = pts + rng.normal(0, 0.004, pts.shape)

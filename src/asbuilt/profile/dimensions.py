@@ -396,8 +396,8 @@ def measure_profile(outline_mm: np.ndarray, holes: list[HoleEdge], *,
             if not single:
                 # a round hole whose edge has stray points (taken on a shadow's or a wall's boundary)
                 trial, inl = fit_circle_trimmed(ring)
-                if (inl.mean() >= 0.8 and trial.rms_mm <= hole_tol / 3.0) or (
-                        trial.rms_mm <= ROUND_MAX_WANDER_PX * pixel and consensus[1].mean() >= ROUND_MIN_SHARE):
+                if trial.goes_round(ring) and ((inl.mean() >= 0.8 and trial.rms_mm <= hole_tol / 3.0) or (
+                        trial.rms_mm <= ROUND_MAX_WANDER_PX * pixel and consensus[1].mean() >= ROUND_MIN_SHARE)):
                     single = True
                     hprims = [FittedPrimitive(Circle2D(trial.center_mm, trial.radius_mm), trial.rms_mm,
                                               float(np.abs(trial.residuals_mm).max()), len(ring), 0, len(ring) - 1)]

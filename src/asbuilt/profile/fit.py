@@ -45,32 +45,73 @@ class CircleFit:
         """Peak-to-valley radial deviation (the roundness of ISO 12181, least-squares reference)."""
         return float(self.residuals_mm.max() - self.residuals_mm.min()) if self.residuals_mm.size else 0.0
 
+    def goes_round(self, ring: np.ndarray) -> bool:
+        """Whether a hole's or an outline's points (N, 2) mm fitted by this circle go round its centre: their
+        mean lies within 0.9 radii of it, as for points spread evenly over more than a quarter turn (a
+        half circle's lie 0.64 radii off). Two lines back and forth along a sliver fit a circle of hundreds
+        of mm within a fraction of the sliver's width, one that lies beside them: no circle of that ring."""
+        return float(np.linalg.norm(np.asarray(ring).mean(axis=0) - self.center_mm)) < 0.9 * self.radius_mm
+
 
 def fit_circle(points: np.ndarray, *, iterations: int = 20) -> CircleFit:
-    """Least-squares circle (algebraic start, then Gauss–Newton on the geometric distances)."""
+    """Least-squares circle (algebraic start, then Gauss–Newton on the geometric distances).
+
+    Both steps solve their normal equations by hand (2x2 and 3x3, on coordinates centred on the points'
+    mean): the primitive fitter calls this hundreds of times per photo on 15-150 points, where
+    ``np.linalg.lstsq``'s overhead was most of the cost (2.5x slower, same circles to 1e-6 relative on
+    the benchmark's photos).
+    """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(p) < 3:
-        raise InvalidValueError(f"fit_circle: need at least 3 points, got {len(p)}")
+    n = len(p)
+    if n < 3:
+        raise InvalidValueError(f"fit_circle: need at least 3 points, got {n}")
     m = p.mean(axis=0)
-    q = p - m
-    A = np.column_stack([q, np.ones(len(q))])
-    b = (q**2).sum(axis=1)
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-    c = sol[:2] / 2.0
-    r = math.sqrt(max(sol[2] + c @ c, 1e-300))
+    x = p[:, 0] - m[0]
+    y = p[:, 1] - m[1]
+    z = x * x + y * y
+    # algebraic (Kasa) circle x^2 + y^2 = a x + b y + c; with centred x, y its normal equations decouple c
+    sxx, sxy, syy = float(x @ x), float(x @ y), float(y @ y)
+    det = sxx * syy - sxy * sxy
+    if det > 1e-12 * sxx * syy:
+        xz, yz = float(x @ z), float(y @ z)
+        a, b, c = (syy * xz - sxy * yz) / det, (sxx * yz - sxy * xz) / det, float(z.mean())
+    else:  # (nearly) collinear points: the minimum-norm solution
+        sol, *_ = np.linalg.lstsq(np.column_stack([x, y, np.ones(n)]), z, rcond=None)
+        a, b, c = (float(v) for v in sol)
+    cx, cy = 0.5 * a, 0.5 * b
+    r = math.sqrt(max(c + cx * cx + cy * cy, 1e-300))
     for _ in range(iterations):
-        d = q - c
-        dist = np.linalg.norm(d, axis=1)
+        dx, dy = x - cx, y - cy
+        dist = np.hypot(dx, dy)
         dist[dist == 0] = 1e-12
+        ux, uy = dx / dist, dy / dist
         res = dist - r
-        J = np.column_stack([-d[:, 0] / dist, -d[:, 1] / dist, -np.ones(len(q))])
-        step, *_ = np.linalg.lstsq(J, -res, rcond=None)
-        c = c + step[:2]
-        r = r + step[2]
-        if np.abs(step).max() < 1e-12 * max(1.0, abs(r)):
+        # Gauss–Newton with the Jacobian J = -[ux uy 1]: (J^T J) step = -J^T res, solved by hand where it
+        # is well conditioned; a nearly straight run (a radius of metres) squares J's poor condition, and
+        # there the step is J's own least-squares solution
+        step = _solve_sym3(float(ux @ ux), float(ux @ uy), float(ux.sum()), float(uy @ uy), float(uy.sum()),
+                           float(n), float(ux @ res), float(uy @ res), float(res.sum()))
+        if step is None:
+            sol, *_ = np.linalg.lstsq(np.column_stack([ux, uy, np.ones(n)]), res, rcond=None)
+            step = (float(sol[0]), float(sol[1]), float(sol[2]))
+        cx, cy, r = cx + step[0], cy + step[1], r + step[2]
+        if max(abs(step[0]), abs(step[1]), abs(step[2])) < 1e-12 * max(1.0, abs(r)):
             break
-    res = np.linalg.norm(q - c, axis=1) - r
-    return CircleFit(c + m, float(abs(r)), res, float(np.sqrt(np.mean(res**2))))
+    res = np.hypot(x - cx, y - cy) - r
+    return CircleFit(np.array([cx + m[0], cy + m[1]]), float(abs(r)), res, float(np.sqrt(np.mean(res**2))))
+
+
+def _solve_sym3(a11: float, a12: float, a13: float, a22: float, a23: float, a33: float,
+                b1: float, b2: float, b3: float) -> tuple[float, float, float] | None:
+    """Solution of a symmetric positive semi-definite 3x3 system by cofactors; None when it is poorly
+    conditioned (its determinant below 1e-6 of its diagonal's product, Hadamard's bound)."""
+    c11, c12, c13 = a22 * a33 - a23 * a23, a13 * a23 - a12 * a33, a12 * a23 - a13 * a22
+    det = a11 * c11 + a12 * c12 + a13 * c13
+    if not math.isfinite(det) or det <= 1e-6 * a11 * a22 * a33:
+        return None
+    c22, c23, c33 = a11 * a33 - a13 * a13, a12 * a13 - a11 * a23, a11 * a22 - a12 * a12
+    return ((c11 * b1 + c12 * b2 + c13 * b3) / det, (c12 * b1 + c22 * b2 + c23 * b3) / det,
+            (c13 * b1 + c23 * b2 + c33 * b3) / det)
 
 
 def fit_circle_trimmed(points: np.ndarray, *, k: float = 3.5, floor_mm: float = 0.005, rounds: int = 3
@@ -175,13 +216,18 @@ def fit_circle_consensus(points: np.ndarray, threshold_mm: float, *, alternative
 
 
 def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Total-least-squares line: ``(point (2,), unit direction (2,), signed residuals (N,))``."""
+    """Total-least-squares line: ``(point (2,), unit direction (2,), signed residuals (N,))``.
+
+    The direction is the principal axis of the points' 2x2 covariance, in closed form (an SVD of the
+    N x 2 points cost 5x more on the primitive fitter's short runs).
+    """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     m = p.mean(axis=0)
-    _, _, vt = np.linalg.svd(p - m, full_matrices=False)
-    d = vt[0]
-    n = np.array([-d[1], d[0]])
-    return m, d, (p - m) @ n
+    q = p - m
+    x, y = q[:, 0], q[:, 1]
+    angle = 0.5 * math.atan2(2.0 * float(x @ y), float(x @ x) - float(y @ y))
+    d = np.array([math.cos(angle), math.sin(angle)])
+    return m, d, q @ np.array([-d[1], d[0]])
 
 
 @dataclass(frozen=True, slots=True)
@@ -358,7 +404,7 @@ def _fit_ring(p: np.ndarray, *, tolerance_mm: float, corner_deg: float) -> list[
         raise InvalidValueError(f"fit_primitives: a ring needs at least 8 points, got {n}")
     tol = float(tolerance_mm)
     whole = fit_circle(p)
-    if _p99_abs(whole.residuals_mm) <= tol:
+    if whole.goes_round(p) and _p99_abs(whole.residuals_mm) <= tol:
         return [FittedPrimitive(Circle2D(whole.center_mm, whole.radius_mm), whole.rms_mm,
                                 float(np.abs(whole.residuals_mm).max()), n, 0, n - 1)]
     # breakpoints on the ring, starting at the point farthest from point 0 and its own farthest
