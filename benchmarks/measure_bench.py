@@ -868,12 +868,25 @@ def resummarize(name: str = "measure") -> None:
     _report(saved["rows"], saved["summary"].get("speed", []), saved["summary"].get("real", []), name)
 
 
+def _arguments(argv: list[str]) -> Any:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.measure_bench",
+                                     description="Photo gauging against ground truth (see the module's docstring).")
+    parser.add_argument("--quick", action="store_true", help="4 small photos, no speed curve (development)")
+    parser.add_argument("--held-out", action="store_true", help="the 44 photos drawn with another seed, accuracy only")
+    parser.add_argument("--seed", type=int, default=HELD_OUT_SEED, help="the held-out set's seed (with --held-out)")
+    parser.add_argument("--renders", type=Path, help="keep the rendered photos in this folder and reuse them")
+    parser.add_argument("--summary-only", action="store_true", help="the tables again from the saved results")
+    return parser.parse_args(argv)
+
+
 if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "job":
+    if len(sys.argv) > 1 and sys.argv[1] == "job":  # one speed job in this process (used by the table)
         print(json.dumps(_speed_job(sys.argv[2], int(sys.argv[3]))))
-    elif "--summary-only" in sys.argv:
-        resummarize("measure_quick" if "--quick" in sys.argv else "measure")
     else:
-        folder = Path(sys.argv[sys.argv.index("--renders") + 1]) if "--renders" in sys.argv[:-1] else None
-        chosen = int(sys.argv[sys.argv.index("--seed") + 1]) if "--seed" in sys.argv[:-1] else HELD_OUT_SEED
-        main(quick="--quick" in sys.argv, held_out="--held-out" in sys.argv, renders=folder, seed=chosen)
+        args = _arguments(sys.argv[1:])
+        if args.summary_only:
+            resummarize("measure_quick" if args.quick else "measure")
+        else:
+            main(quick=args.quick, held_out=args.held_out, renders=args.renders, seed=args.seed)

@@ -10,10 +10,10 @@ import pytest
 
 from asbuilt.calibrate.board import BoardSpec, board_mapping, square_sizes_mm
 from asbuilt.calibrate.circle import circle_mapping
-from asbuilt.calibrate.markers import marker_mapping
+from asbuilt.calibrate.markers import detect_mat_markers, marker_mapping, marker_patch, refine_marker_corners
 from asbuilt.calibrate.mat import MatLayout, mat_layout, mat_pdf, mat_svg
 from asbuilt.errors import DetectionError, InputError
-from asbuilt.profile.outline import EDGE_BIAS_PX
+from asbuilt.profile.outline import EDGE_BIAS_PX, linear_gray
 from asbuilt.synth import PointLight, SensorNoise, photo_gauging_scene, render_photo
 
 
@@ -62,6 +62,26 @@ def test_aruco_mapping_matches_truth(mat_photo) -> None:  # type: ignore[no-unty
     up = np.array([[20.0, 10.0, 6.0], [60.0, -30.0, 6.0]])
     mm_up = ref.mapping.to_plane(cam.project(up), 6.0)
     assert abs(np.linalg.norm(mm_up[1] - mm_up[0]) - np.linalg.norm(up[1] - up[0])) < 0.05
+
+
+def test_marker_corners_refined_on_a_patch_are_those_of_the_whole_photo(mat_photo) -> None:  # type: ignore[no-untyped-def]
+    """The corners refined on a marker's patch of the luminance (what :func:`marker_mapping` does) are
+    those refined on the whole photo's, also for a marker whose patch the photo's border cuts."""
+    _scene, cam, _layout, render = mat_photo
+    found = detect_mat_markers(render.image, "DICT_4X4_50")
+    whole = linear_gray(render.image)
+    assert len(found) >= 4
+    for corners in found.values():
+        patch, origin = marker_patch(render.image, corners)
+        assert patch.shape[0] < render.image.shape[0] / 2
+        on_patch = refine_marker_corners(linear_gray(patch), corners, cam.intrinsics, origin_px=origin)
+        on_whole = refine_marker_corners(whole, corners, cam.intrinsics)
+        assert on_patch is not None and on_whole is not None
+        np.testing.assert_allclose(on_patch, on_whole, atol=1e-3)
+    # a marker 5 px from the photo's left and top edges: its patch starts at the border
+    corners = np.array([[5.0, 5.0], [45.0, 5.0], [45.0, 45.0], [5.0, 45.0]])
+    patch, origin = marker_patch(render.image, corners)
+    assert origin == (0, 0) and patch.shape[:2] == (58, 58)
 
 
 def test_no_markers_is_a_detection_error(rng: np.random.Generator) -> None:

@@ -18,7 +18,7 @@ from asbuilt.calibrate.plane import PlaneMapping, Reference, apply_homography, c
 from asbuilt.errors import DetectionError
 from asbuilt.geometry.camera import CameraIntrinsics
 
-__all__ = ["detect_mat_markers", "homography_mapping", "marker_mapping", "refine_marker_corners"]
+__all__ = ["detect_mat_markers", "homography_mapping", "marker_mapping", "marker_patch", "refine_marker_corners"]
 
 
 def _gray(image: np.ndarray) -> np.ndarray:
@@ -45,8 +45,8 @@ def detect_mat_markers(image: np.ndarray, dictionary: str) -> dict[int, np.ndarr
     return {int(i): np.asarray(c, dtype=np.float64).reshape(4, 2) for i, c in zip(ids.ravel(), corners, strict=True)}
 
 
-def refine_marker_corners(channel: np.ndarray, corners_px: np.ndarray, intrinsics: CameraIntrinsics | None = None
-                          ) -> np.ndarray | None:
+def refine_marker_corners(channel: np.ndarray, corners_px: np.ndarray, intrinsics: CameraIntrinsics | None = None,
+                          *, origin_px: tuple[int, int] = (0, 0)) -> np.ndarray | None:
     """Corners of one marker from its four outer edges, located to a fraction of a pixel.
 
     OpenCV's corner refinements (sub-pixel, contour, AprilTag) leave a bias of ~0.5 px towards the
@@ -56,10 +56,14 @@ def refine_marker_corners(channel: np.ndarray, corners_px: np.ndarray, intrinsic
     profiles), undistorted when ``intrinsics`` are given, fitted with a total-least-squares line, and
     adjacent lines are intersected. Returns (4, 2) corners in *undistorted* pixels (distorted as
     taken without intrinsics), or None when an edge cannot be located.
+
+    ``channel`` may be a patch of the photo's linear luminance whose top-left pixel is ``origin_px``
+    (x, y) in the photo (:func:`marker_patch`); corners in and out are in the photo's pixels.
     """
     from asbuilt.profile.outline import edge_points_along
 
-    c = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
+    origin = np.asarray(origin_px, dtype=np.float64)
+    c = np.asarray(corners_px, dtype=np.float64).reshape(4, 2) - origin
     side = float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
     if side < 12.0:
         return None
@@ -81,7 +85,7 @@ def refine_marker_corners(channel: np.ndarray, corners_px: np.ndarray, intrinsic
     search = float(min(4.0, max(2.0, side / 16.0)))
     refined, ok = edge_points_along(channel, np.vstack(points), np.vstack(normals), search_px=search)
     which = np.repeat(np.arange(4), n_pts)[ok]
-    refined = refined[ok]
+    refined = refined[ok] + origin
     if np.bincount(which, minlength=4).min() < 4:
         return None
     if intrinsics is not None and intrinsics.has_distortion:
@@ -101,6 +105,23 @@ def refine_marker_corners(channel: np.ndarray, corners_px: np.ndarray, intrinsic
         s1, _ = np.linalg.solve(A, p2 - p1)
         out[k] = p1 + s1 * d1
     return out
+
+
+MARKER_PATCH_MARGIN_PX = 12
+"""Margin of the patch around a marker's corners that :func:`refine_marker_corners` samples: its profiles
+reach 4 px (search) + 2.5 px (second pass) + 1 px (side lines) + 1 px (bilinear) beyond the sides."""
+
+
+def marker_patch(image: np.ndarray, corners_px: np.ndarray) -> tuple[np.ndarray, tuple[int, int]]:
+    """The part of ``image`` (H, W[, C]) that :func:`refine_marker_corners` reads for a marker's corners
+    (4, 2) px: ``(patch, (x0, y0) of its top-left pixel)``. The luminance of a patch instead of the whole
+    photo's (3 MP) saves a tenth of the reference's time; every sample is the same."""
+    h, w = image.shape[:2]
+    lo = np.floor(corners_px.min(axis=0)).astype(int) - MARKER_PATCH_MARGIN_PX
+    hi = np.ceil(corners_px.max(axis=0)).astype(int) + MARKER_PATCH_MARGIN_PX + 1
+    x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
+    x1, y1 = min(w, int(hi[0])), min(h, int(hi[1]))
+    return image[y0:y1, x0:x1], (x0, y0)
 
 
 def homography_mapping(px: np.ndarray, plane_mm: np.ndarray, *, image_size: tuple[int, int],
@@ -184,8 +205,10 @@ def marker_mapping(image: np.ndarray, layout: MatLayout, *, intrinsics: CameraIn
             hint=f"check that the whole mat ({layout.dictionary}) is in view, sharp and not glared, and that "
                  "--markers names the layout that was printed",
         )
-    channel = linear_gray(image)
-    refined = {i: refine_marker_corners(channel, found[i], intrinsics) for i in used}
+    refined = {}
+    for i in used:
+        patch, origin = marker_patch(image, found[i])
+        refined[i] = refine_marker_corners(linear_gray(patch), found[i], intrinsics, origin_px=origin)
     ideal = {i: (r if r is not None else (intrinsics.undistort_points(found[i]) if intrinsics is not None
                                           and intrinsics.has_distortion else found[i])) for i, r in refined.items()}
     px = np.vstack([ideal[i] for i in used])

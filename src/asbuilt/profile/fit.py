@@ -309,14 +309,16 @@ def _fit_span(points: np.ndarray, tol: float) -> tuple[str, float, float] | None
     return None
 
 
-def _turn_deg(points: np.ndarray, idx: list[int], k: int) -> float:
-    n = len(idx)
-    a, b, c = points[idx[(k - 1) % n]], points[idx[k]], points[idx[(k + 1) % n]]
-    u, v = b - a, c - b
-    nu, nv = np.hypot(*u), np.hypot(*v)
-    if nu == 0 or nv == 0:
-        return 0.0
-    return math.degrees(math.acos(float(np.clip(np.dot(u, v) / (nu * nv), -1.0, 1.0))))
+def _corners(points: np.ndarray, idx: list[int], corner_deg: float) -> list[int]:
+    """Positions k in ``idx`` of the breakpoints where the polyline through ``points[idx]`` (closed) turns
+    by more than ``corner_deg`` (a breakpoint that coincides with a neighbour turns by 0)."""
+    v = points[np.asarray(idx)]
+    u, w = v - np.roll(v, 1, axis=0), np.roll(v, -1, axis=0) - v
+    nu, nw = np.hypot(u[:, 0], u[:, 1]), np.hypot(w[:, 0], w[:, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos = np.clip(np.einsum("ij,ij->i", u, w) / (nu * nw), -1.0, 1.0)
+    turn = np.where((nu == 0) | (nw == 0), 0.0, np.degrees(np.arccos(cos)))
+    return [int(k) for k in np.flatnonzero(turn > corner_deg)]
 
 
 def fit_primitives(points_mm: np.ndarray, *, tolerance_mm: float, corner_deg: float = 30.0,
@@ -416,13 +418,13 @@ def _fit_ring(p: np.ndarray, *, tolerance_mm: float, corner_deg: float) -> list[
     _douglas_peucker(closed, 0, other, tol, idx)
     _douglas_peucker(closed, other, n, tol, idx)
     idx = sorted(set(idx))
-    corners = [k for k in range(len(idx)) if _turn_deg(ring, idx, k) > corner_deg]
+    corners = _corners(ring, idx, corner_deg)
     if corners:
         shift = idx[corners[0]]
         ring = np.roll(ring, -shift, axis=0)
         start = (start + shift) % n
         idx = sorted({(i - shift) % n for i in idx})
-        corners = [k for k in range(len(idx)) if _turn_deg(ring, idx, k) > corner_deg]
+        corners = _corners(ring, idx, corner_deg)
     closed = np.vstack([ring, ring[:1]])
     bounds = [idx[k] for k in corners] if corners else [0]
     bounds = sorted(set(bounds)) + [n]
