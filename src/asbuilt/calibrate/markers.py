@@ -115,7 +115,8 @@ reach 4 px (search) + 2.5 px (second pass) + 1 px (side lines) + 1 px (bilinear)
 def marker_patch(image: np.ndarray, corners_px: np.ndarray) -> tuple[np.ndarray, tuple[int, int]]:
     """The part of ``image`` (H, W[, C]) that :func:`refine_marker_corners` reads for a marker's corners
     (4, 2) px: ``(patch, (x0, y0) of its top-left pixel)``. The luminance of a patch instead of the whole
-    photo's (3 MP) saves a tenth of the reference's time; every sample is the same."""
+    photo's (3 MP) saves a tenth of the reference's time; the samples are the same but for the float32
+    rounding of their positions (corners within 1e-3 px)."""
     h, w = image.shape[:2]
     lo = np.floor(corners_px.min(axis=0)).astype(int) - MARKER_PATCH_MARGIN_PX
     hi = np.ceil(corners_px.max(axis=0)).astype(int) + MARKER_PATCH_MARGIN_PX + 1

@@ -58,8 +58,9 @@ def fit_circle(points: np.ndarray, *, iterations: int = 20) -> CircleFit:
 
     Both steps solve their normal equations by hand (2x2 and 3x3, on coordinates centred on the points'
     mean): the primitive fitter calls this hundreds of times per photo on 15-150 points, where
-    ``np.linalg.lstsq``'s overhead was most of the cost (2.5x slower, same circles to 1e-6 relative on
-    the benchmark's photos).
+    ``np.linalg.lstsq``'s overhead was most of the cost (it took 2.7x as long; the circles are the same to
+    1e-6 relative on the benchmark's photos). Where a step's normal equations are poorly conditioned
+    (nearly straight runs) the step is ``lstsq``'s.
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     n = len(p)
