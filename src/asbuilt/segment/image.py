@@ -283,12 +283,13 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     gc[sure_bg] = cv2.GC_BGD
     # GrabCut only around the probable part: beyond the margin it could only label specks, which are dropped
     y0, y1, x0, x1 = _grabcut_box(probable_fg, max(band + 2, round(crop_margin * max(sh, sw))))
-    gc_image = _grabcut_image(chroma, excluded, ring) if by_colour else small
-    gc_crop = np.ascontiguousarray(gc[y0:y1, x0:x1])
+    box = (slice(y0, y1), slice(x0, x1))
+    gc_image = _grabcut_image(chroma[box], excluded[box], np.median(chroma[ring], axis=0)) if by_colour \
+        else np.ascontiguousarray(small[box])
+    gc_crop = np.ascontiguousarray(gc[box])
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     cv2.setRNGSeed(int(rng))
-    cv2.grabCut(np.ascontiguousarray(gc_image[y0:y1, x0:x1]), gc_crop, None, bgd, fgd,  # type: ignore[call-overload]
-                iterations, cv2.GC_INIT_WITH_MASK)
+    cv2.grabCut(gc_image, gc_crop, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)  # type: ignore[call-overload]
     fg = np.zeros((sh, sw), np.uint8)
     fg[y0:y1, x0:x1] = (gc_crop == cv2.GC_FGD) | (gc_crop == cv2.GC_PR_FGD)
     if by_colour:
@@ -504,12 +505,12 @@ def _lab_candidates(small: np.ndarray, candidates: np.ndarray, ring: np.ndarray,
 _CHROMA_UNITS = 300.0  # GrabCut image levels per unit of log-chromaticity (background noise ~2 levels)
 
 
-def _grabcut_image(chroma: np.ndarray, excluded: np.ndarray, ring: np.ndarray) -> np.ndarray:
+def _grabcut_image(chroma: np.ndarray, excluded: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """(h, w, 3) uint8 for ``cv2.grabCut``: the log-chromaticity (h, w, 2) scaled about the background's
-    median in the first two channels, the third constant (no luminance at all: GrabCut's colour models
-    are tight enough that a shadow's few levels of luminance would make it foreground); the excluded
-    areas (markers) painted with the median so that their ink does not enter the colour models."""
-    ref = np.median(chroma[ring], axis=0)
+    median ``ref`` (2,) in the first two channels, the third constant (no luminance at all: GrabCut's
+    colour models are tight enough that a shadow's few levels of luminance would make it foreground); the
+    excluded areas (h, w) bool (markers) painted with the median so that their ink does not enter the
+    colour models. Made for GrabCut's box only."""
     out = np.full((*chroma.shape[:2], 3), 128.0, np.float32)
     out[..., :2] += (chroma - ref) * _CHROMA_UNITS
     out[excluded] = 128.0
