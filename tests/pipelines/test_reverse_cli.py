@@ -190,6 +190,11 @@ def test_plate_uniform_section_extruded(tmp_path: Path) -> None:
     step = read_cad(out / "part.step")
     # two round through holes: the solid has 4 side faces, top, bottom and 2 cylindrical walls
     assert step.n_faces == 8
+    # every view of a plate is a rectangle: four straight edges (the front view's 12 mm end was an arc of
+    # 147 mm, its end points following the rounded corners)
+    measured = json.loads((out / "measurement.json").read_text())
+    for view in measured["objects"]:
+        assert [p["type"] for p in view["primitives"]] == ["line"] * 4, view["view"]
 
 
 @pytest.mark.parametrize(("make", "code", "message"), [

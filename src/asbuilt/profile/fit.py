@@ -432,7 +432,7 @@ def _fit_ring(p: np.ndarray, *, tolerance_mm: float, corner_deg: float) -> list[
     spans: list[tuple[int, int, str]] = []
     for a, b in itertools.pairwise(bounds):
         verts = [a] + [i for i in idx if a < i < b] + [b]
-        spans += _best_chain(closed, verts, tol)
+        spans += _best_chain(closed, verts, tol, at_corners=bool(corners))
     if not corners and len(spans) > 2:
         # no corner fixed the seam: join the first and last spans when one primitive fits both
         a_last, _, kind_last = spans[-1]
@@ -456,7 +456,13 @@ def _fit_ring(p: np.ndarray, *, tolerance_mm: float, corner_deg: float) -> list[
             for fp in prims]
 
 
-def _best_chain(closed: np.ndarray, verts: list[int], tol: float) -> list[tuple[int, int, str]]:
+def _best_chain(closed: np.ndarray, verts: list[int], tol: float, *, at_corners: bool = False
+                ) -> list[tuple[int, int, str]]:
+    """Fewest primitives over ``closed[verts[0]..verts[-1]]`` (see :func:`fit_primitives`). With
+    ``at_corners`` the chain runs between two corners, whose blur and edge location round its end points:
+    a span that starts or ends there is judged without its ``_TRIM_POINTS`` end points, as
+    :func:`_make` fits it (a 12 mm edge of 37 points between two corners was taken for an arc of 147 mm,
+    whose ends followed the rounding)."""
     m = len(verts)
     inf = (math.inf, math.inf)
     best: list[tuple[float, float]] = [inf] * m
@@ -466,7 +472,10 @@ def _best_chain(closed: np.ndarray, verts: list[int], tol: float) -> list[tuple[
         for i in range(j - 1, -1, -1):
             if best[i] == inf:
                 continue
-            fit = _fit_span(closed[verts[i]:verts[j] + 1], tol)
+            span = closed[verts[i]:verts[j] + 1]
+            if at_corners and len(span) > 4 * _TRIM_POINTS + 4:
+                span = span[(_TRIM_POINTS if i == 0 else 0):len(span) - (_TRIM_POINTS if j == m - 1 else 0)]
+            fit = _fit_span(span, tol)
             if fit is None:
                 # a span four times the last segment (and three vertices back) that fits nothing: the longer
                 # spans further back hold it, and their 99th-percentile residual is rarely lower, so the
