@@ -187,17 +187,16 @@ def normal_profiles(image: np.ndarray, points: np.ndarray, normals: np.ndarray, 
 
     img = np.ascontiguousarray(image)
     tangent = np.column_stack([-normals[:, 1], normals[:, 0]])
-    acc: np.ndarray | None = None
-    for t in (-1.0, 0.0, 1.0):
-        base = points + t * tangent
-        xy = base[:, None, :] + offsets[None, :, None] * normals[:, None, :]
-        mx = np.ascontiguousarray(xy[..., 0], dtype=np.float32)
-        my = np.ascontiguousarray(xy[..., 1], dtype=np.float32)
-        sample = cv2.remap(img, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        sample = sample.reshape(len(points), len(offsets), *img.shape[2:]).astype(np.float64)
-        acc = sample if acc is None else acc + sample
-    assert acc is not None
-    return acc / 3.0
+    # the three lines' maps stacked (3 N rows) for one remap: OpenCV samples each map entry on its own, so
+    # this is the same as three calls, with a third of numpy's per-call overhead (22 calls per photo)
+    base = points[None] + np.array([-1.0, 0.0, 1.0])[:, None, None] * tangent[None]  # (3, N, 2)
+    xy = base[:, :, None, :] + offsets[None, None, :, None] * normals[None, :, None, :]  # (3, N, S, 2)
+    n, s = len(points), len(offsets)
+    mx = np.ascontiguousarray(xy[..., 0].reshape(3 * n, s), dtype=np.float32)
+    my = np.ascontiguousarray(xy[..., 1].reshape(3 * n, s), dtype=np.float32)
+    sample = cv2.remap(img, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    lines = sample.reshape(3, n, s, *img.shape[2:]).astype(np.float64)
+    return (lines[0] + lines[1] + lines[2]) / 3.0
 
 
 def _crossings(profile: np.ndarray, offsets: np.ndarray, plateau: int, min_contrast: float
