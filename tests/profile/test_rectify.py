@@ -21,10 +21,10 @@ def _mapping(nadir: tuple[float, float]) -> PlaneMapping:
     return PlaneMapping(np.eye(3), 0.0, np.array([nadir[0], nadir[1], 300.0]), True, None, "board", 1.0, 0.0, True)
 
 
-def _outline_in_view(mapping: PlaneMapping) -> tuple[np.ndarray, np.ndarray]:
+def _outline_in_view(mapping: PlaneMapping, thickness: float = THICKNESS) -> tuple[np.ndarray, np.ndarray]:
     """The block's outline in view (the hull of its top face's and its foot's images) sampled 1 px apart,
     counter-clockwise, with the outward normals of its sides: ``(points (N, 2), normals (N, 2))``."""
-    hull = MultiPoint(np.vstack([SQUARE, mapping.px_from_plane(SQUARE, THICKNESS)])).convex_hull
+    hull = MultiPoint(np.vstack([SQUARE, mapping.px_from_plane(SQUARE, thickness)])).convex_hull
     ring = np.asarray(orient(hull, 1.0).exterior.coords)  # shapely's hull runs clockwise
     pts, nrm = [], []
     for a, b in itertools.pairwise(ring):
@@ -42,7 +42,7 @@ BLUE_LIT_WALL = {"table": (0.5, 0.5, 0.5), "wall": (0.195, 0.39, 0.977), "top": 
 
 
 def _photo(mapping: PlaneMapping, colours: dict[str, tuple[float, float, float]] = GREY,
-           shadow_mm: tuple[float, float] | None = None) -> np.ndarray:
+           shadow_mm: tuple[float, float] | None = None, thickness: float = THICKNESS) -> np.ndarray:
     """(280, 280, 3) linear photo of the block (grey top face, dark wall, bright table unless ``colours``
     say otherwise), blurred 1 px; with ``shadow_mm``, the block's shadow on the table (``colours["shadow"]``)
     reaches that far beyond its foot."""
@@ -51,8 +51,8 @@ def _photo(mapping: PlaneMapping, colours: dict[str, tuple[float, float, float]]
     scale = 4
     image = np.zeros((280 * scale, 280 * scale, 3), np.float32)
     image[:] = colours["table"]
-    hull = MultiPoint(np.vstack([SQUARE, mapping.px_from_plane(SQUARE, THICKNESS)])).convex_hull
-    layers = [(np.asarray(hull.exterior.coords), "wall"), (mapping.px_from_plane(SQUARE, THICKNESS), "top")]
+    hull = MultiPoint(np.vstack([SQUARE, mapping.px_from_plane(SQUARE, thickness)])).convex_hull
+    layers = [(np.asarray(hull.exterior.coords), "wall"), (mapping.px_from_plane(SQUARE, thickness), "top")]
     if shadow_mm is not None:
         cast = MultiPoint(np.vstack([SQUARE, SQUARE + np.asarray(shadow_mm)])).convex_hull
         layers.insert(0, (np.asarray(cast.exterior.coords), "shadow"))
@@ -82,6 +82,27 @@ def test_no_point_is_read_off_the_part_with_wobbling_normals(nadir: tuple[float,
     assert off.max() < 2.0
     assert np.median(off) < 0.05
     assert kept.mean() > 0.9
+
+
+def test_a_thin_wall_in_view_is_read_at_its_foot_not_at_the_shadow_band_beyond_it() -> None:
+    """A 1 mm plate's side whose wall is 0.5 px in view, with a 5 px shadow band beyond it as dark as the
+    part (benchmark photo 4242/20, a side light): the step found is the band's outer edge, and a crease
+    fitted there was read one wall inside it (+5 px: width +0.75 %); the place where the part's colour
+    ends, the foot, is read now. The points on the other sides, away from its corners, stay where they are."""
+    thickness = 1.0
+    mapping = _mapping((400.0, 200.0))  # the right side faces the nadir: its wall is in view
+    colours = {"table": (0.7, 0.7, 0.7), "shadow": (0.17, 0.17, 0.17), "wall": (0.15, 0.13, 0.12),
+               "top": (0.26, 0.2, 0.18)}  # a bluish part; the shadow is the table's grey, dimmed
+    image = _photo(mapping, colours, shadow_mm=(5.0, 0.0), thickness=thickness)
+    pts, nrm = _outline_in_view(mapping, thickness)
+    right = nrm[:, 0] > 0.99
+    found = pts + np.where(right[:, None], 5.0 * nrm, 0.0)  # on the right, the shadow's outer edge
+    mm, _, kept = outline_to_mm(image, found, nrm, mapping, thickness)
+    assert kept.all()
+    assert abs(float(np.median(mm[right, 0])) - 250.0) < 0.3
+    plain, _, _ = outline_to_mm(image, pts, nrm, mapping, thickness)
+    away = ~right & (pts[:, 0] < 240.0)  # near the right corners the readings check sees the moved side
+    np.testing.assert_allclose(mm[away], plain[away], atol=1e-9)
 
 
 def test_a_wrong_thickness_leaves_most_points_unreadable() -> None:

@@ -22,6 +22,7 @@ from asbuilt.calibrate.plane import PlaneMapping
 
 __all__ = ["hole_to_mm", "outline_to_mm", "parallax_px", "readings_possible", "ring_to_mm"]
 
+THIN_WALL_PX = 1.0  # a wall up to this wide in view is looked past a shadow band (by colour) as a hidden one is
 MAX_MERGED_WALL_PX = 4.0  # walls up to this wide merge with the blur into one step: their crease is fitted
 SHADOW_REACH_PX = 4.5  # how far inside the step found the part's own edge is looked for, past a shadow band
 SHADOW_DARKER = 0.1  # a shadow band is darker than the lit table beyond it by at least this share
@@ -181,7 +182,10 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     about as dark as the part, onto the place where the part's colour ends
     (:func:`~asbuilt.profile.outline.part_colour_ends_inside`). A point placed by colour alone there is
     moved in onto a sharp fall of brightness inside it (:func:`~asbuilt.profile.outline.shadow_starts_inside`):
-    the part's edge is not beyond the place where its own light ends.
+    the part's edge is not beyond the place where its own light ends. A wall up to ``THIN_WALL_PX`` in
+    view may have such a band beyond it too; where the part's colour ends more than a pixel inside the step
+    found, that is its foot, and no crease is fitted (benchmark photo 4242/20: a 0.5 px wall beside a 5 px
+    band, read one wall inside the band's outer edge, width +0.75 %; -0.06 % now).
 
     The reading heights of :func:`ring_to_mm` come from the outline's normals, which wobble by 10-20
     degrees along a side (they are the mask's); where the parallax is 20-30 px that flips the sign on walls
@@ -218,6 +222,18 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     # wobbling mask normals (a 1.5 px wall came out 0.4-3.3 px along one side of fresh photo 8080/19)
     wall = np.sum(offset * ring_normals(pts, nrm), axis=1)
     fit = np.flatnonzero((wall > 0.25) & (wall <= MAX_MERGED_WALL_PX))
+    # a wall up to THIN_WALL_PX in view beyond which lies a shadow band as dark as the part: the step found
+    # is the band's outer edge, and a crease fitted there is read one wall inside it; where the part's colour
+    # ends more than a pixel inside the step, that is the wall's foot (read on the table)
+    thin = fit[wall[fit] <= THIN_WALL_PX]
+    thin_foot = pts[thin]
+    if thin.size:
+        thin_foot = part_colour_ends_inside(linear, pts[thin], nrm[thin], reach_px=SHADOW_REACH_PX,
+                                            darker=SHADOW_DARKER)
+        banded = np.sum((thin_foot - pts[thin]) * nrm[thin], axis=1) < -1.0
+        thin, thin_foot = thin[banded], thin_foot[banded]
+        mm[thin] = mapping.to_plane(thin_foot, 0.0)
+        fit = np.setdiff1d(fit, thin)
     if fit.size:
         crease, ok, _ = fit_crease(linear, pts[fit], nrm[fit], wall[fit])
         e = np.sum((crease - pts[fit]) * nrm[fit], axis=1)
@@ -276,6 +292,8 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
         seen[fit[agree]] = crease[agree]
         outline[fit[agree]] = crease[agree] + wall[fit[agree], None] * nrm[fit[agree]]
     outline[crest] = pts[crest] + wall[crest, None] * nrm[crest]
+    outline[thin] = thin_foot
+    seen[thin] = thin_foot - wall[thin, None] * nrm[thin]
     seen[foot_by_colour] = creases
     outline[foot_by_colour] = creases + wall[foot_by_colour, None] * nrm[foot_by_colour]
     top_ok, foot_ok = readings_possible(outline, seen, offset, foot_px=outline)
