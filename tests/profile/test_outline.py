@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from asbuilt.profile.fit import fit_circle
-from asbuilt.profile.outline import linear_gray, refine_ring, trace_regions
+from asbuilt.profile.outline import linear_gray, normal_profiles, refine_ring, trace_regions
 
 
 @pytest.mark.parametrize("blur", [0.5, 1.2])
@@ -190,3 +190,11 @@ def test_colour_at_full_resolution_tells_a_png_from_a_half_resolution_jpeg(rng: 
     assert not colour_at_full_resolution(jpeg)
     assert not colour_at_full_resolution(np.repeat(png[..., 1:2], 3, axis=2))  # grey: no colour at all
     assert not colour_at_full_resolution(png[..., 1])
+
+
+def test_normal_profiles_of_no_points_are_empty() -> None:
+    """No points give an empty (0, S[, C]) array of profiles, not an OpenCV error (it refuses an empty map)."""
+    offsets = np.arange(-2.0, 2.25, 0.25)
+    none = np.zeros((0, 2))
+    assert normal_profiles(np.zeros((20, 30, 3), np.float32), none, none, offsets).shape == (0, 17, 3)
+    assert normal_profiles(np.zeros((20, 30), np.float32), none, none, offsets).shape == (0, 17)

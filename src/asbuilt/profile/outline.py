@@ -186,12 +186,14 @@ def normal_profiles(image: np.ndarray, points: np.ndarray, normals: np.ndarray, 
     import cv2
 
     img = np.ascontiguousarray(image)
+    n, s = len(points), len(offsets)
+    if n == 0 or s == 0:  # OpenCV refuses an empty map
+        return np.zeros((n, s, *img.shape[2:]))
     tangent = np.column_stack([-normals[:, 1], normals[:, 0]])
     # the three lines' maps stacked (3 N rows) for one remap: OpenCV samples each map entry on its own, so
     # this is the same as three calls, with a third of numpy's per-call overhead (22 calls per photo)
     base = points[None] + np.array([-1.0, 0.0, 1.0])[:, None, None] * tangent[None]  # (3, N, 2)
     xy = base[:, :, None, :] + offsets[None, None, :, None] * normals[None, :, None, :]  # (3, N, S, 2)
-    n, s = len(points), len(offsets)
     mx = np.ascontiguousarray(xy[..., 0].reshape(3 * n, s), dtype=np.float32)
     my = np.ascontiguousarray(xy[..., 1].reshape(3 * n, s), dtype=np.float32)
     sample = cv2.remap(img, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
