@@ -60,6 +60,7 @@ def refine_marker_corners(channel: np.ndarray, corners_px: np.ndarray, intrinsic
     ``channel`` may be a patch of the photo's linear luminance whose top-left pixel is ``origin_px``
     (x, y) in the photo (:func:`marker_patch`); corners in and out are in the photo's pixels.
     """
+    from asbuilt.profile.fit import fit_line
     from asbuilt.profile.outline import edge_points_along
 
     origin = np.asarray(origin_px, dtype=np.float64)
@@ -92,10 +93,8 @@ def refine_marker_corners(channel: np.ndarray, corners_px: np.ndarray, intrinsic
         refined = intrinsics.undistort_points(refined)
     lines = []
     for k in range(4):
-        on_side = refined[which == k]
-        m = on_side.mean(axis=0)
-        _, _, vt = np.linalg.svd(on_side - m, full_matrices=False)
-        lines.append((m, vt[0]))
+        m, d, _ = fit_line(refined[which == k])
+        lines.append((m, d))
     out = np.empty((4, 2))
     for k in range(4):
         (p1, d1), (p2, d2) = lines[(k - 1) % 4], lines[k]

@@ -473,8 +473,8 @@ def _best_chain(closed: np.ndarray, verts: list[int], tol: float, *, at_corners:
             if best[i] == inf:
                 continue
             span = closed[verts[i]:verts[j] + 1]
-            if at_corners and len(span) > 4 * _TRIM_POINTS + 4:
-                span = span[(_TRIM_POINTS if i == 0 else 0):len(span) - (_TRIM_POINTS if j == m - 1 else 0)]
+            if at_corners:
+                span = _without_ends(span, start=i == 0, end=j == m - 1)
             fit = _fit_span(span, tol)
             if fit is None:
                 # a span four times the last segment (and three vertices back) that fits nothing: the longer
@@ -505,10 +505,16 @@ _MIN_SPAN_POINTS = 8
 _TRIM_POINTS = 2
 
 
+def _without_ends(points: np.ndarray, *, start: bool = True, end: bool = True) -> np.ndarray:
+    """A run's points without the ``_TRIM_POINTS`` at its start and/or end, when it holds more than
+    ``4 _TRIM_POINTS + 4`` (end points sit on corners rounded by blur and edge location, or on joins)."""
+    if len(points) <= 4 * _TRIM_POINTS + 4:
+        return points
+    return points[(_TRIM_POINTS if start else 0):len(points) - (_TRIM_POINTS if end else 0)]
+
+
 def _make(closed: np.ndarray, a: int, b: int, kind: str) -> FittedPrimitive:
-    pts = closed[a:b + 1]
-    if len(pts) > 4 * _TRIM_POINTS + 4:  # end points sit on rounded corners or joins
-        pts = pts[_TRIM_POINTS:len(pts) - _TRIM_POINTS]
+    pts = _without_ends(closed[a:b + 1])
     if kind == "line":
         m, d, res = fit_line(pts)
         t0, t1 = float((pts[0] - m) @ d), float((pts[-1] - m) @ d)
