@@ -126,6 +126,18 @@ class TestProfile:
             Circle2D([0, 0], -1.0)
 
 
+@pytest.mark.parametrize("high", [1, 50, 10**9, 2**61])
+def test_unique_with_inverse_is_numpys_unique(rng, high):
+    from asbuilt.geometry._arrays import unique_with_inverse
+
+    keys = rng.integers(0, high, size=5000)  # the largest keys take numpy's own path
+    expected = np.unique(keys, return_inverse=True, return_counts=True)
+    for got, want in zip(unique_with_inverse(keys), expected, strict=True):
+        np.testing.assert_array_equal(got, want)
+    for got in unique_with_inverse(np.zeros(0, dtype=np.int64)):
+        assert got.shape == (0,)
+
+
 def test_finite_rows_and_bounds_skip_rows_with_any_nan(rng):
     from asbuilt.geometry._arrays import finite_rows
 

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from asbuilt.errors import InputError
+from asbuilt.geometry._arrays import unique_with_inverse
 from asbuilt.geometry.mesh import Mesh
 
 __all__ = ["FEATURE_NAMES", "MeshHits", "MeshQuery", "closest_on_triangles", "unique_pairs", "z_order"]
@@ -140,8 +141,8 @@ def unique_pairs(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     """
     pairs = np.asarray(pairs, dtype=np.int64)
     width = int(pairs[:, 1].max()) + 1 if pairs.size else 1
-    keys, inverse, counts = np.unique(pairs[:, 0] * width + pairs[:, 1], return_inverse=True, return_counts=True)
-    return np.column_stack([keys // width, keys % width]), inverse.reshape(-1), counts
+    keys, inverse, counts = unique_with_inverse(pairs[:, 0] * width + pairs[:, 1])
+    return np.column_stack([keys // width, keys % width]), inverse, counts
 
 
 def _unique_rows(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from asbuilt.errors import InputError, InvalidValueError
-from asbuilt.geometry._arrays import finite_rows, frozen_array
+from asbuilt.geometry._arrays import finite_rows, frozen_array, unique_with_inverse
 
 __all__ = [
     "CleanupResult",
@@ -408,7 +408,7 @@ class VoxelGroups:
         cells = np.floor((chosen - lowest) / voxel_mm).astype(np.int64) + 1
         span = np.array([cells[:, k].max() for k in range(3)]) + 2
         key = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
-        keys, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        keys, inverse, counts = unique_with_inverse(key)
         sums = np.column_stack([np.bincount(inverse, weights=chosen[:, k], minlength=counts.size)
                                 for k in range(3)])
         group = np.full(len(points), -1, dtype=np.int64)
