@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.special import ndtr
 
-from asbuilt.profile.edge_model import fit_crease
+from asbuilt.profile.edge_model import edge_inside_dark_band, fit_crease
 
 
 def _photo(crease_px: float, wall_px: float, sigma_px: float, rng: np.random.Generator) -> np.ndarray:
@@ -185,3 +185,41 @@ def test_crease_beside_a_wall_and_its_shadow(rng: np.random.Generator) -> None:
                               np.full(len(y), wall))
     assert ok.mean() > 0.9
     assert abs(float(np.median(found[ok, 0])) - crease) < 0.1
+
+
+def _hidden_side(image: np.ndarray, x0: float) -> tuple[np.ndarray, np.ndarray]:
+    """The (40, 2) edge points of a vertical side at ``x0`` and their outward (+x) normals."""
+    y = np.arange(20.0, 60.0)
+    return np.column_stack([np.full(len(y), x0), y]), np.tile([1.0, 0.0], (len(y), 1))
+
+
+def test_the_parts_edge_is_found_inside_a_wide_faint_shadow_band(rng: np.random.Generator) -> None:
+    """A dark part, a 3.4 px shadow band 13 % darker than it, the lit table (a light beside the camera, as on
+    benchmark photo 3030/10): from the step found, the band's outer edge, the points move in onto the part's
+    edge."""
+    edge, band_px = 40.3, 3.4
+    image = _layered([[0.34, 0.35, 0.35], [0.30, 0.30, 0.31], [0.78, 0.80, 0.80]], [edge, edge + band_px], 1.0, rng)
+    points, normals = _hidden_side(image, edge + band_px)
+    found, moved = edge_inside_dark_band(image, points, normals)
+    assert moved.mean() > 0.9
+    assert abs(float(np.median(found[moved, 0])) - edge) < 0.25
+    assert np.abs(found[:, 1] - points[:, 1]).max() < 1e-9
+
+
+@pytest.mark.parametrize("inside", ["clean step", "shading", "band as dark as the part"])
+def test_no_point_moves_without_a_band_darker_than_the_part(inside: str, rng: np.random.Generator) -> None:
+    """A clean step, a part whose own shading darkens it by 5 % over its last 5 px, and a band as dark as the
+    part (nothing tells them apart in brightness): the points stay where they were found."""
+    edge = 43.7
+    part, table = np.array([0.34, 0.35, 0.35]), [0.78, 0.80, 0.80]
+    if inside == "band as dark as the part":
+        image = _layered([part.tolist(), part.tolist(), table], [40.3, edge], 1.0, rng)
+    else:
+        image = _layered([part.tolist(), table], [edge], 1.0, rng)
+        if inside == "shading":
+            x = np.arange(image.shape[1], dtype=np.float64)
+            image *= (1.0 - 0.05 * np.clip((x - (edge - 5.0)) / 5.0, 0.0, 1.0))[None, :, None].astype(np.float32)
+    points, normals = _hidden_side(image, edge)
+    found, moved = edge_inside_dark_band(image, points, normals)
+    assert not moved.any()
+    np.testing.assert_array_equal(found, points)

@@ -26,19 +26,26 @@ is then read at the foot, 1-1.7 px inside the crease (benchmark photos 5050/11 a
 -0.50 % and -0.16 %; -0.005 % and +0.036 % now). The result is always the crease, to be mapped at the
 top face's height.
 
+Where the wall is hidden, a light beside the camera can cast a shadow band 1-4 px wide beyond the top
+edge; where it is darker than the part, the step found may be its outer edge, and
+:func:`edge_inside_dark_band` fits the part's edge inside it as one blurred step from the part's level
+to the band's, on the profile clear of the outer step.
+
 No library in the stack fits such a layered edge (OpenCV refines corners and threshold crossings), so
 it is written here as batched numpy least squares.
 """
 
 from __future__ import annotations
 
+import math
+import warnings
 from typing import Any
 
 import numpy as np
 
-from asbuilt.profile.outline import normal_profiles
+from asbuilt.profile.outline import luminance, normal_profiles, smooth_along_ring
 
-__all__ = ["fit_crease"]
+__all__ = ["edge_inside_dark_band", "fit_crease"]
 
 _STEP_PX = 0.25  # sampling step along the normal
 _GRID_PX = 0.25  # grid of the edge search
@@ -236,3 +243,87 @@ def fit_crease(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, w
         e_wide, _, inside_wide, _ = _search(wide, x, wall[again], sigma_wide, grid, reach_px, _WIDE_SHADOWS)
         e[again], ok[again] = e_wide, inside_wide & np.isfinite(e_wide)
     return pts + np.where(ok, e, 0.0)[:, None] * nrm, ok, float(sigma_px)
+
+
+#: the part's edge inside a shadow band (:func:`edge_inside_dark_band`) is fitted on the profile up to this far
+#: inside the step found (px): clear of that step's blur, whose contrast is ten times the band's
+BAND_CLEAR_PX = 1.5
+BAND_DARKER = 0.07  # ... a band is darker than the part by at least this share of the part's level
+BAND_RUN = 10  # ... a point moves where most of its ±BAND_RUN ring neighbours move by about as much
+BAND_AGREE_PX = 0.75  # ... within this much of their median
+BAND_TURN_DEG = 35.0  # ... and along a straight stretch: its neighbours' normals turn less than this
+
+
+def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, *, reach_px: float = 5.0
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """Edge points (N, 2) beside a hidden wall moved in onto the part's edge, where the step found is the outer
+    edge of a shadow band darker than the part (see the module notes).
+
+    Each luminance profile (averaged over ±4 ring neighbours, as the points are given) is fitted, from
+    ``reach_px + 3`` to ``BAND_CLEAR_PX`` inside the point, as one blurred step from the part's level to the
+    band's: the edge every 0.25 px from ``reach_px`` to ``BAND_CLEAR_PX + 0.5`` inside, refined by a parabola
+    through the residuals, the levels by least squares, the blur that of the steps found (the median of
+    :func:`~asbuilt.profile.outline.edge_sigma_px`). A point moves onto that edge where the band is darker than
+    the part by more than ``BAND_DARKER`` of its level, the edge is not at an end of its range, and most of
+    the ``±BAND_RUN`` ring neighbours, along a straight stretch, move within ``BAND_AGREE_PX`` of as much: a
+    shadow band lies along a side, while a lone fit is noise or the part's own texture, and near a corner the
+    profiles cross the other side. A band narrower than about ``BAND_CLEAR_PX + 0.5`` px is not seen.
+
+    Found on benchmark photo 3030/10 (JPEG, light beside the camera): one side's step found was the outer edge
+    of a 3.4 px band 13 % darker than the part, height +1.67 %.
+
+    Returns
+    -------
+    (points (N, 2) px, moved (N,) bool)
+    """
+    from scipy.special import ndtr
+
+    from asbuilt.profile.outline import edge_sigma_px
+
+    pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
+    out, moved = pts.copy(), np.zeros(len(pts), bool)
+    if len(pts) < 2 * BAND_RUN + 1:
+        return out, moved
+    lum = luminance(linear)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # no step found anywhere: NaN
+        sigma = float(np.nanmedian(edge_sigma_px(lum, pts[::4], nrm[::4])))  # the blur of the steps found
+    if not (math.isfinite(sigma) and sigma > 0.0):
+        return out, moved
+    x = np.arange(-(reach_px + 3.0), 4.0 + 1e-9, _STEP_PX)
+    # bicubic: a bilinear sample's error near the step found is a quarter of the band's contrast
+    prof = smooth_along_ring(normal_profiles(lum, pts, nrm, x, cubic=True), 4)
+    # the table's level beyond the step found, and that step's blurred tail inside it, taken out
+    table = prof[:, x >= 2.5].mean(axis=1)
+    fitted = x <= -BAND_CLEAR_PX
+    outer = ndtr(x[fitted] / sigma)
+    prof = prof[:, fitted] - table[:, None] * outer[None, :]
+    x = x[fitted]
+    edges = np.arange(-reach_px, -(BAND_CLEAR_PX + 0.5) + 1e-9, _GRID_PX)
+    step = ndtr((x[None, :] - edges[:, None]) / sigma)
+    basis = np.stack([1.0 - step, step - outer[None, :]], axis=2)  # (G, S, 2): the part's level, the band's
+    q = np.linalg.qr(basis)[0]  # the residual of a least-squares fit is the energy outside span(q)
+    along = (prof @ q.transpose(1, 0, 2).reshape(len(x), -1)).reshape(len(prof), len(edges), 2)
+    sse = np.sum(prof * prof, axis=1)[:, None] - np.sum(along * along, axis=2)  # (N, G)
+    rows = np.arange(len(prof))
+    k = np.argmin(sse, axis=1)
+    chosen = basis[k]
+    part, band = np.linalg.solve(np.einsum("nsi,nsj->nij", chosen, chosen),
+                                 np.einsum("nsi,ns->ni", chosen, prof)[..., None])[..., 0].T
+    inside = (k > 0) & (k < len(edges) - 1)
+    y0, y1, y2 = sse[rows, np.maximum(k - 1, 0)], sse[rows, k], sse[rows, np.minimum(k + 1, len(edges) - 1)]
+    curv = y0 - 2.0 * y1 + y2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(inside & (curv > 0), np.clip(0.5 * (y0 - y2) / curv, -0.5, 0.5), 0.0)
+    shift = np.where(inside & (band < (1.0 - BAND_DARKER) * part), edges[k] + frac * _GRID_PX, np.nan)
+    go = np.flatnonzero(np.isfinite(shift))
+    window = (go[:, None] + np.arange(-BAND_RUN, BAND_RUN + 1)[None, :]) % len(pts)
+    around = shift[window]
+    typical = np.nanmedian(around, axis=1)  # each window holds its own point's shift
+    agree = np.sum(np.abs(around - typical[:, None]) <= BAND_AGREE_PX, axis=1) > 0.6 * window.shape[1]
+    straight = np.min(np.einsum("nwi,ni->nw", nrm[window], nrm[go]), axis=1) >= math.cos(math.radians(BAND_TURN_DEG))
+    go = go[agree & straight & (np.abs(shift[go] - typical) <= BAND_AGREE_PX)]
+    out[go] += shift[go, None] * nrm[go]
+    moved[go] = True
+    return out, moved

@@ -32,10 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["EDGE_BIAS_PX", "Ring", "colour_at_full_resolution", "edge_points_along", "edge_sigma_px",
-           "is_crease_of_wall", "linear_channels", "linear_gray", "log_chromaticity", "longest_gap",
+           "is_crease_of_wall", "linear_channels", "linear_gray", "log_chromaticity", "longest_gap", "luminance",
            "normal_profiles", "part_colour_ends_inside", "refine_outline", "refine_ring", "ring_normals",
-           "shadow_starts_inside", "step_inside_dark_band", "strongest_step_inside", "subpixel_rings",
-           "trace_regions"]
+           "shadow_starts_inside", "smooth_along_ring", "step_inside_dark_band", "strongest_step_inside",
+           "subpixel_rings", "trace_regions"]
 
 _GAMMA = 2.2  # sRGB-like encoding assumed for 8-bit photos
 _LUMA_BGR = np.array([0.0722, 0.7152, 0.2126])  # Rec. 709 luminance weights of linear B, G, R
@@ -97,6 +97,11 @@ def linear_channels(image: np.ndarray) -> np.ndarray:
         return cv2.LUT(np.ascontiguousarray(image), _lut())  # the same values as _lut()[image], 2.5x faster
     scale = 65535.0 if image.dtype == np.uint16 else 1.0
     return ((image.astype(np.float32) / scale) ** _GAMMA).astype(np.float32)
+
+
+def luminance(linear: np.ndarray) -> np.ndarray:
+    """(H, W) float32 luminance of a linear-light (H, W, 3) BGR image; a (H, W) one is returned as it is."""
+    return linear @ _LUMA_BGR.astype(np.float32) if linear.ndim == 3 else linear
 
 
 def linear_gray(image: np.ndarray) -> np.ndarray:
@@ -173,15 +178,17 @@ def ring_normals(points: np.ndarray, along: np.ndarray, smooth: float = 4.0, max
     fine *= np.where(np.sum(fine * along, axis=1) < 0.0, -1.0, 1.0)[:, None]
     jump = (np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1) > max_step_px).astype(np.float64)
     reach = math.ceil(3.0 * smooth)
-    near_jump = _smooth_rows(jump, reach) > 0.0 if len(pts) > 2 * reach + 1 else np.full(len(pts), jump.any())
+    near_jump = smooth_along_ring(jump, reach) > 0.0 if len(pts) > 2 * reach + 1 else np.full(len(pts), jump.any())
     return np.where(near_jump[:, None], along, fine)
 
 
-def normal_profiles(image: np.ndarray, points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+def normal_profiles(image: np.ndarray, points: np.ndarray, normals: np.ndarray, offsets: np.ndarray, *,
+                    cubic: bool = False) -> np.ndarray:
     """Samples along each normal: (N, S) for an (H, W) image, (N, S, C) for (H, W, C); float64.
 
-    Bilinear (``cv2.remap``) at ``points + offsets * normals``, the mean of three parallel lines 1 px apart
-    (along the edge) to quiet the noise.
+    Bilinear (``cv2.remap``; bicubic with ``cubic``) at ``points + offsets * normals``, the mean of three
+    parallel lines 1 px apart (along the edge) to quiet the noise. Between pixels, bilinear samples of a
+    blurred step are off by up to ~3 % of its contrast (its curvature); bicubic ones by far less.
     """
     import cv2
 
@@ -196,7 +203,8 @@ def normal_profiles(image: np.ndarray, points: np.ndarray, normals: np.ndarray, 
     xy = base[:, :, None, :] + offsets[None, None, :, None] * normals[None, :, None, :]  # (3, N, S, 2)
     mx = np.ascontiguousarray(xy[..., 0].reshape(3 * n, s), dtype=np.float32)
     my = np.ascontiguousarray(xy[..., 1].reshape(3 * n, s), dtype=np.float32)
-    sample = cv2.remap(img, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    sample = cv2.remap(img, mx, my, interpolation=cv2.INTER_CUBIC if cubic else cv2.INTER_LINEAR,
+                       borderMode=cv2.BORDER_REPLICATE)
     lines = sample.reshape(3, n, s, *img.shape[2:]).astype(np.float64)
     return (lines[0] + lines[1] + lines[2]) / 3.0
 
@@ -227,7 +235,7 @@ def _crossings(profile: np.ndarray, offsets: np.ndarray, plateau: int, min_contr
     return shift, contrast, sigma
 
 
-def _smooth_rows(values: np.ndarray, half: int) -> np.ndarray:
+def smooth_along_ring(values: np.ndarray, half: int) -> np.ndarray:
     """Running mean over ``±half`` neighbouring rows of a closed ring's (N, ...) per-point values."""
     n = len(values)
     if half <= 0 or n < 2 * half + 1:
@@ -255,7 +263,7 @@ def _material_axis(colour_profiles: np.ndarray, plateau: int, smooth: int = 4
     differ by more than 5 sigma of the noise of that difference (from the median absolute difference
     between the raw plateaus of ring points ``2 smooth + 1`` apart), and by at least 0.01.
     """
-    averaged = _smooth_rows(colour_profiles, smooth)
+    averaged = smooth_along_ring(colour_profiles, smooth)
     chroma = _log_chroma(averaged)
     c_in = chroma[:, :plateau].mean(axis=1)
     dc = chroma[:, -plateau:].mean(axis=1) - c_in
@@ -476,7 +484,7 @@ def _luminance_steps(linear: np.ndarray, points: np.ndarray, normals: np.ndarray
                      ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Luminance profiles (N, S) of linear light (H, W, 3) or (H, W) along the normals at ``offsets``
     (px, 0.25 apart), and their sharp steps (:func:`_steps`: rows, indices, contrasts)."""
-    lum = linear @ _LUMA_BGR.astype(np.float32) if linear.ndim == 3 else linear
+    lum = luminance(linear)
     prof = normal_profiles(np.asarray(lum, dtype=np.float32), points, normals, offsets)
     return prof, _steps(prof, float(offsets[1] - offsets[0]), 0.01)
 
@@ -605,7 +613,7 @@ def strongest_step_inside(linear: np.ndarray, points: np.ndarray, normals: np.nd
     step = 0.25
     m = round(1.5 / step)
     offsets = np.arange(-(float(wall.max()) + extra_px + 1.5), 3.0 + step / 2, step)
-    lum = linear @ _LUMA_BGR.astype(np.float32) if linear.ndim == 3 else linear
+    lum = luminance(linear)
     prof = normal_profiles(np.asarray(lum, dtype=np.float32), pts, normals, offsets)
     change = _change_across(prof, m)
     searched = (offsets[None, :] <= -1.5) & (offsets[None, :] >= -(wall[:, None] + extra_px))
@@ -699,7 +707,7 @@ def part_colour_ends_inside(linear: np.ndarray, points: np.ndarray, normals: np.
     step = 0.25
     offsets = np.arange(-(reach_px + 3.0), 3.0 + 1e-9, step)
     centre = int(np.argmin(np.abs(offsets)))
-    colour = _smooth_rows(normal_profiles(linear[..., :3], out, normals, offsets), 8)
+    colour = smooth_along_ring(normal_profiles(linear[..., :3], out, normals, offsets), 8)
     plateau = round(1.5 / step)
     alpha, sin = _part_share(colour, plateau)
     cross = _nearest_crossing(alpha, 0.5, np.full(len(out), float(centre)))

@@ -176,16 +176,19 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     crease fitted to a wall of the wrong width was read up to a wall's width inside (points whose
     parallax along the side exceeded 6 px were therefore read at the foot; without that limit and with the
     side's direction, 56 instead of 64 of the 512 widths and heights of 8 benchmark seeds are off by more
-    than 0.1 %). Where the wall is hidden, a step found on the outer edge of
-    the part's shadow (a band 1-4 px wide cast by a light beside the camera or a low side light) is
-    moved in onto the part's (:func:`~asbuilt.profile.outline.step_inside_dark_band`), and where that band is
-    about as dark as the part, onto the place where the part's colour ends
-    (:func:`~asbuilt.profile.outline.part_colour_ends_inside`). A point placed by colour alone there is
-    moved in onto a sharp fall of brightness inside it (:func:`~asbuilt.profile.outline.shadow_starts_inside`):
-    the part's edge is not beyond the place where its own light ends. A wall up to ``THIN_WALL_PX`` in
-    view may have such a band beyond it too; where the part's colour ends more than a pixel inside the step
-    found, that is its foot, and no crease is fitted (benchmark photo 4242/20: a 0.5 px wall beside a 5 px
-    band, read one wall inside the band's outer edge, width +0.75 %; -0.06 % now).
+    than 0.1 %). Where the wall is hidden, a step found on the outer edge of the part's shadow (a band 1-4 px wide
+    cast by a light beside the camera or a low side light) is moved in onto the part's
+    (:func:`~asbuilt.profile.outline.step_inside_dark_band`), and where that band is about as dark as the part, onto
+    the place where the part's colour ends (:func:`~asbuilt.profile.outline.part_colour_ends_inside`). Where neither
+    moves a point, a band darker than the part whose inner edge is no sharp step (wide and faint) is fitted
+    (:func:`~asbuilt.profile.edge_model.edge_inside_dark_band`; benchmark photo 3030/10, a 3.4 px band 13 % darker
+    than the part beside a JPEG's half-resolution colour: height +1.67 %; -0.19 % now). A point placed by colour
+    alone there is moved in onto a sharp fall of brightness inside it
+    (:func:`~asbuilt.profile.outline.shadow_starts_inside`): the part's edge is not beyond the place where its own
+    light ends. A wall up to ``THIN_WALL_PX`` in view may have such a band beyond it too; where the part's colour
+    ends more than a pixel inside the step found, that is its foot, and no crease is fitted (benchmark photo
+    4242/20: a 0.5 px wall beside a 5 px band, read one wall inside the band's outer edge, width +0.75 %; -0.06 %
+    now).
 
     The reading heights of :func:`ring_to_mm` come from the outline's normals, which wobble by 10-20
     degrees along a side (they are the mask's); where the parallax is 20-30 px that flips the sign on walls
@@ -204,7 +207,7 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     luminance step that is the foot (measured on a JPEG photo with a 21 px wall: the same scene without
     JPEG has no such points).
     """
-    from asbuilt.profile.edge_model import fit_crease
+    from asbuilt.profile.edge_model import edge_inside_dark_band, fit_crease
     from asbuilt.profile.outline import (
         is_crease_of_wall,
         part_colour_ends_inside,
@@ -273,6 +276,9 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
                                        darker=SHADOW_DARKER)
         inside = part_colour_ends_inside(linear, inside, nrm[hidden], reach_px=SHADOW_REACH_PX,
                                          darker=SHADOW_DARKER)
+        # neither: a band darker than the part without a sharp step at its inner edge (wide and faint)
+        unmoved = np.flatnonzero(np.sum((inside - pts[hidden]) * nrm[hidden], axis=1) > -0.25)
+        inside[unmoved] = edge_inside_dark_band(linear, inside[unmoved], nrm[hidden][unmoved])[0]
         if by_colour is not None:  # placed by colour: not beyond the place where the part's own light ends
             placed = np.flatnonzero(np.asarray(by_colour, bool)[hidden])
             if placed.size:
