@@ -248,7 +248,7 @@ def fit_crease(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, w
 #: the part's edge inside a shadow band (:func:`edge_inside_dark_band`) is fitted on the profile up to this far
 #: inside the step found (px): clear of that step's blur, whose contrast is ten times the band's
 BAND_CLEAR_PX = 1.5
-BAND_DARKER = 0.07  # ... a band is darker than the part by at least this share of the part's level
+BAND_DARKER = 0.10  # ... a band is darker than the part by at least this share of the part's level
 BAND_RUN = 10  # ... a point moves where most of its ±BAND_RUN ring neighbours move by about as much
 BAND_AGREE_PX = 0.75  # ... within this much of their median
 BAND_TURN_DEG = 35.0  # ... and along a straight stretch: its neighbours' normals turn less than this
@@ -270,7 +270,8 @@ def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np
     profiles cross the other side. A band narrower than about ``BAND_CLEAR_PX + 0.5`` px is not seen.
 
     Found on benchmark photo 3030/10 (JPEG, light beside the camera): one side's step found was the outer edge
-    of a 3.4 px band 13 % darker than the part, height +1.67 %.
+    of a 3.4 px band 13 % darker than the part, height +1.67 %. With bands down to 7 % darker, two side-lit
+    JPEG photos of a fresh seed (5050/17, 5050/27) moved runs of points 2.6-3 px in: their parts' own shading.
 
     Returns
     -------
