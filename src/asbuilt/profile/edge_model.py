@@ -259,15 +259,18 @@ def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np
     """Edge points (N, 2) beside a hidden wall moved in onto the part's edge, where the step found is the outer
     edge of a shadow band darker than the part (see the module notes).
 
-    Each luminance profile (averaged over ±4 ring neighbours, as the points are given) is fitted, from
-    ``reach_px + 3`` to ``BAND_CLEAR_PX`` inside the point, as one blurred step from the part's level to the
-    band's: the edge every 0.25 px from ``reach_px`` to ``BAND_CLEAR_PX + 0.5`` inside, refined by a parabola
-    through the residuals, the levels by least squares, the blur that of the steps found (the median of
-    :func:`~asbuilt.profile.outline.edge_sigma_px`). A point moves onto that edge where the band is darker than
-    the part by more than ``BAND_DARKER`` of its level, the edge is not at an end of its range, and most of
-    the ``±BAND_RUN`` ring neighbours, along a straight stretch, move within ``BAND_AGREE_PX`` of as much: a
-    shadow band lies along a side, while a lone fit is noise or the part's own texture, and near a corner the
-    profiles cross the other side. A band narrower than about ``BAND_CLEAR_PX + 0.5`` px is not seen.
+    Each luminance profile (averaged over ±4 ring neighbours, as the points are given) is fitted, from 3 px beyond
+    ``reach_px`` to ``BAND_CLEAR_PX`` inside the point, as one blurred step from the part's level to the band's
+    (the step found's blurred tail taken out, with the table's level beyond it): the edge every 0.25 px from
+    ``reach_px`` to ``BAND_CLEAR_PX + 0.5`` inside, refined by a parabola through the residuals, the levels by
+    least squares, the blur that of the steps found (the median of
+    :func:`~asbuilt.profile.outline.edge_sigma_px`). The profiles are sampled bicubically: bilinear samples near
+    the step found are off by about a quarter of a faint band's contrast, and moved the edge 0.5 px in. A point
+    moves onto that edge where the band is darker than the part by more than ``BAND_DARKER`` of its level, the
+    edge is not at an end of its range, and most of the ``±BAND_RUN`` ring neighbours, along a straight stretch,
+    move within ``BAND_AGREE_PX`` of as much: a shadow band lies along a side, while a lone fit is noise or the
+    part's own texture, and near a corner the profiles cross the other side. A band narrower than about
+    ``BAND_CLEAR_PX + 0.5`` px is not seen.
 
     Found on benchmark photo 3030/10 (JPEG, light beside the camera): one side's step found was the outer edge
     of a 3.4 px band 13 % darker than the part, height +1.67 %. With bands down to 7 % darker, two side-lit
@@ -293,7 +296,6 @@ def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np
     if not (math.isfinite(sigma) and sigma > 0.0):
         return out, moved
     x = np.arange(-(reach_px + 3.0), 4.0 + 1e-9, _STEP_PX)
-    # bicubic: a bilinear sample's error near the step found is a quarter of the band's contrast
     prof = smooth_along_ring(normal_profiles(lum, pts, nrm, x, cubic=True), 4)
     # the table's level beyond the step found, and that step's blurred tail inside it, taken out
     table = prof[:, x >= 2.5].mean(axis=1)
