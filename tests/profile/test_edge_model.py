@@ -193,13 +193,15 @@ def _hidden_side(image: np.ndarray, x0: float) -> tuple[np.ndarray, np.ndarray]:
     return np.column_stack([np.full(len(y), x0), y]), np.tile([1.0, 0.0], (len(y), 1))
 
 
-def test_the_parts_edge_is_found_inside_a_wide_faint_shadow_band(rng: np.random.Generator) -> None:
+@pytest.mark.parametrize("found_off_px", [-0.3, 0.0, 0.3])
+def test_the_parts_edge_is_found_inside_a_wide_faint_shadow_band(found_off_px: float, rng: np.random.Generator
+                                                                ) -> None:
     """A dark part, a 3.4 px shadow band 13 % darker than it, the lit table (a light beside the camera, as on
-    benchmark photo 3030/10): from the step found, the band's outer edge, the points move in onto the part's
-    edge."""
+    benchmark photo 3030/10): from the step found, the band's outer edge (give or take 0.3 px), the points move
+    in onto the part's edge."""
     edge, band_px = 40.3, 3.4
     image = _layered([[0.34, 0.35, 0.35], [0.30, 0.30, 0.31], [0.78, 0.80, 0.80]], [edge, edge + band_px], 1.0, rng)
-    points, normals = _hidden_side(image, edge + band_px)
+    points, normals = _hidden_side(image, edge + band_px + found_off_px)
     found, moved = edge_inside_dark_band(image, points, normals)
     assert moved.mean() > 0.9
     assert abs(float(np.median(found[moved, 0])) - edge) < 0.25

@@ -246,8 +246,10 @@ def fit_crease(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, w
 
 
 #: the part's edge inside a shadow band (:func:`edge_inside_dark_band`) is fitted on the profile up to this far
-#: inside the step found (px): clear of that step's blur, whose contrast is ten times the band's
-BAND_CLEAR_PX = 1.5
+#: inside the step found (px): that step's contrast is ten times the band's, and its shape is only near a
+#: blurred step's (at 1.5 px, photos 2026/0, 8080/16, 4242/0 and 5050/17 kept errors of 0.18-0.44 %)
+BAND_CLEAR_PX = 1.0
+BAND_OUTER_PX = 0.5  # ... the step found lies within this much of the point
 BAND_DARKER = 0.10  # ... a band is darker than the part by at least this share of the part's level
 BAND_RUN = 10  # ... a point moves where most of its ±BAND_RUN ring neighbours move by about as much
 BAND_AGREE_PX = 0.75  # ... within this much of their median
@@ -259,18 +261,18 @@ def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np
     """Edge points (N, 2) beside a hidden wall moved in onto the part's edge, where the step found is the outer
     edge of a shadow band darker than the part (see the module notes).
 
-    Each luminance profile (averaged over ±4 ring neighbours, as the points are given) is fitted, from 3 px beyond
-    ``reach_px`` to ``BAND_CLEAR_PX`` inside the point, as one blurred step from the part's level to the band's
-    (the step found's blurred tail taken out, with the table's level beyond it): the edge every 0.25 px from
-    ``reach_px`` to ``BAND_CLEAR_PX + 0.5`` inside, refined by a parabola through the residuals, the levels by
-    least squares, the blur that of the steps found (the median of
-    :func:`~asbuilt.profile.outline.edge_sigma_px`). The profiles are sampled bicubically: bilinear samples near
-    the step found are off by about a quarter of a faint band's contrast, and moved the edge 0.5 px in. A point
-    moves onto that edge where the band is darker than the part by more than ``BAND_DARKER`` of its level, the
-    edge is not at an end of its range, and most of the ``±BAND_RUN`` ring neighbours, along a straight stretch,
-    move within ``BAND_AGREE_PX`` of as much: a shadow band lies along a side, while a lone fit is noise or the
-    part's own texture, and near a corner the profiles cross the other side. A band narrower than about
-    ``BAND_CLEAR_PX + 0.5`` px is not seen.
+    Each luminance profile (averaged over ±4 ring neighbours, as the points are given) is fitted, from 3 px
+    beyond ``reach_px`` to ``BAND_CLEAR_PX`` inside the point, as one blurred step from the part's level to the
+    band's, with the step found (within ``BAND_OUTER_PX`` of the point) and the table's level beyond it as
+    known: the edge every 0.25 px from ``reach_px`` to ``BAND_CLEAR_PX + 0.5`` inside, refined by a parabola
+    through the residuals, the step found's place every 0.25 px, the levels by least squares, the blur that
+    of the steps found (the median of :func:`~asbuilt.profile.outline.edge_sigma_px`). The profiles are
+    sampled bicubically: bilinear samples near the step found are off by about a quarter of a faint band's
+    contrast, and put a synthetic band's edge 0.5 px in. A point moves onto the edge where the band is darker
+    than the part by more than ``BAND_DARKER`` of its level, the edge is not at an end of its range, and most
+    of the ``±BAND_RUN`` ring neighbours, along a straight stretch, move within ``BAND_AGREE_PX`` of as much: a
+    shadow band lies along a side, while a lone fit is noise or the part's own texture, and near a corner the
+    profiles cross the other side. A band narrower than about 2 px is not seen reliably.
 
     Found on benchmark photo 3030/10 (JPEG, light beside the camera): one side's step found was the outer edge
     of a 3.4 px band 13 % darker than the part, height +1.67 %. With bands down to 7 % darker, two side-lit
@@ -297,21 +299,26 @@ def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np
         return out, moved
     x = np.arange(-(reach_px + 3.0), 4.0 + 1e-9, _STEP_PX)
     prof = smooth_along_ring(normal_profiles(lum, pts, nrm, x, cubic=True), 4)
-    # the table's level beyond the step found, and that step's blurred tail inside it, taken out
+    # the table's level beyond the step found, and that step's blurred tail inside it taken out, for the step
+    # anywhere within BAND_OUTER_PX of the point (the half-level crossing found is off it by up to ~0.3 px)
     table = prof[:, x >= 2.5].mean(axis=1)
     fitted = x <= -BAND_CLEAR_PX
-    outer = ndtr(x[fitted] / sigma)
-    prof = prof[:, fitted] - table[:, None] * outer[None, :]
-    x = x[fitted]
+    raw, x = prof[:, fitted], x[fitted]
     edges = np.arange(-reach_px, -(BAND_CLEAR_PX + 0.5) + 1e-9, _GRID_PX)
-    step = ndtr((x[None, :] - edges[:, None]) / sigma)
-    basis = np.stack([1.0 - step, step - outer[None, :]], axis=2)  # (G, S, 2): the part's level, the band's
-    q = np.linalg.qr(basis)[0]  # the residual of a least-squares fit is the energy outside span(q)
-    along = (prof @ q.transpose(1, 0, 2).reshape(len(x), -1)).reshape(len(prof), len(edges), 2)
-    sse = np.sum(prof * prof, axis=1)[:, None] - np.sum(along * along, axis=2)  # (N, G)
-    rows = np.arange(len(prof))
+    step = ndtr((x[None, :] - edges[:, None]) / sigma)  # (G, S)
+    outers = ndtr((x[None, :] - np.arange(-BAND_OUTER_PX, BAND_OUTER_PX + 1e-9, _GRID_PX)[:, None]) / sigma)  # (O, S)
+    targets = raw[:, None, :] - table[:, None, None] * outers[None]  # (N, O, S)
+    bases = np.stack([np.broadcast_to(1.0 - step, (len(outers), *step.shape)),
+                      step[None] - outers[:, None, :]], axis=3)  # (O, G, S, 2): the part's level, the band's
+    q = np.linalg.qr(bases)[0]  # the residual of a least-squares fit is the energy outside span(q)
+    along = np.stack([(targets[:, j] @ q[j].transpose(1, 0, 2).reshape(len(x), -1)).reshape(len(raw), len(edges), 2)
+                      for j in range(len(outers))], axis=1)  # (N, O, G, 2)
+    sse_all = np.sum(targets * targets, axis=2)[:, :, None] - np.sum(along * along, axis=3)  # (N, O, G)
+    rows = np.arange(len(raw))
+    o = np.argmin(sse_all.min(axis=2), axis=1)  # the outer step's place, then the edge's for it
+    sse = sse_all[rows, o]  # (N, G)
     k = np.argmin(sse, axis=1)
-    chosen = basis[k]
+    chosen, prof = bases[o, k], targets[rows, o]
     part, band = np.linalg.solve(np.einsum("nsi,nsj->nij", chosen, chosen),
                                  np.einsum("nsi,ns->ni", chosen, prof)[..., None])[..., 0].T
     inside = (k > 0) & (k < len(edges) - 1)
