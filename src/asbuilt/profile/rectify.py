@@ -182,7 +182,7 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     the place where the part's colour ends (:func:`~asbuilt.profile.outline.part_colour_ends_inside`). Where neither
     moves a point, a band darker than the part whose inner edge is no sharp step (wide and faint) is fitted
     (:func:`~asbuilt.profile.edge_model.edge_inside_dark_band`; benchmark photo 3030/10, a 3.4 px band 13 % darker
-    than the part beside a JPEG's half-resolution colour: height +1.67 %; -0.19 % now). A point placed by colour
+    than the part beside a JPEG's half-resolution colour: height +1.67 %; +0.005 % now). A point placed by colour
     alone there is moved in onto a sharp fall of brightness inside it
     (:func:`~asbuilt.profile.outline.shadow_starts_inside`): the part's edge is not beyond the place where its own
     light ends. A wall up to ``THIN_WALL_PX`` in view may have such a band beyond it too; where the part's colour
