@@ -300,7 +300,7 @@ def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np
     x = np.arange(-(reach_px + 3.0), 4.0 + 1e-9, _STEP_PX)
     prof = smooth_along_ring(normal_profiles(lum, pts, nrm, x, cubic=True), 4)
     # the table's level beyond the step found, and that step's blurred tail inside it taken out, for the step
-    # anywhere within BAND_OUTER_PX of the point (the half-level crossing found is off it by up to ~0.3 px)
+    # anywhere within BAND_OUTER_PX of the point
     table = prof[:, x >= 2.5].mean(axis=1)
     fitted = x <= -BAND_CLEAR_PX
     raw, x = prof[:, fitted], x[fitted]
@@ -318,9 +318,9 @@ def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np
     o = np.argmin(sse_all.min(axis=2), axis=1)  # the outer step's place, then the edge's for it
     sse = sse_all[rows, o]  # (N, G)
     k = np.argmin(sse, axis=1)
-    chosen, prof = bases[o, k], targets[rows, o]
+    chosen, target = bases[o, k], targets[rows, o]
     part, band = np.linalg.solve(np.einsum("nsi,nsj->nij", chosen, chosen),
-                                 np.einsum("nsi,ns->ni", chosen, prof)[..., None])[..., 0].T
+                                 np.einsum("nsi,ns->ni", chosen, target)[..., None])[..., 0].T
     inside = (k > 0) & (k < len(edges) - 1)
     y0, y1, y2 = sse[rows, np.maximum(k - 1, 0)], sse[rows, k], sse[rows, np.minimum(k + 1, len(edges) - 1)]
     curv = y0 - 2.0 * y1 + y2
