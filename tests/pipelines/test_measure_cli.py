@@ -71,6 +71,26 @@ def test_dimensions_against_truth(measured) -> None:  # type: ignore[no-untyped-
     assert abs(obj["area_mm2"] - dims["area_mm2"]) / dims["area_mm2"] < 5e-3
 
 
+def test_roundness_of_a_round_hole_is_its_rims_not_the_walls_beside_it() -> None:
+    """The ``photo`` dataset's seed 3 (``asbuilt synth photo --seed 3``): a light off to the side shows the
+    holes' walls beside their rims. The diameters come from the rim points; so does the roundness, which for
+    these perfect holes is edge noise under a pixel peak to valley (over the whole ring, walls included, the
+    8 mm holes read 0.43-0.84 mm out of round at 0.32 mm/px)."""
+    from asbuilt.calibrate.mat import MatLayout
+    from asbuilt.pipelines.measure import ReferenceSpec, measure_photo
+    from asbuilt.synth import SensorNoise, photo_gauging_scene, render_photo
+
+    scene, cam, layout = photo_gauging_scene(3, (1280, 960))
+    render = render_photo(scene, cam, supersample=4, blur_sigma_px=0.5, noise=SensorNoise(3000.0, 4.0),
+                          vignetting=0.3, gamma=2.2, rng=np.random.default_rng([3, 1]))
+    spec = ReferenceSpec("aruco", layout=MatLayout.from_dict(layout), source="layout")
+    result = measure_photo("photo.png", spec, intrinsics=cam.intrinsics, thickness_mm=6.0, image=render.image)
+    (obj,) = result.objects
+    circles = [h.circle for h in obj.holes if h.circle is not None]
+    assert len(circles) >= 3
+    assert max(c.roundness_mm for c in circles) < result.reference.mapping.mm_per_px
+
+
 def test_step_matches_profile(measured) -> None:  # type: ignore[no-untyped-def]
     from asbuilt.io import read_cad
 

@@ -414,14 +414,18 @@ def measure_profile(outline_mm: np.ndarray, holes: list[HoleEdge], *,
                     if _angular_cover(np.arctan2(*(top - circle.center_mm).T[::-1])) >= math.radians(120.0):
                         use = top
                         circle = fit_circle(use)
-            full = fit_circle(ring)
-            circle = CircleFit(circle.center_mm, circle.radius_mm, full.residuals_mm, full.rms_mm)
+            # the roundness (ISO 12181, least-squares reference) of the rim points the circle was fitted to: the
+            # rest of the ring is a wall's or a shadow's edge beside the rim (over the whole ring, the perfect
+            # 8 mm holes of `asbuilt synth photo --seed 3` read 0.43-0.84 mm out of round)
+            own = np.linalg.norm(use - circle.center_mm, axis=1) - circle.radius_mm
+            circle = CircleFit(circle.center_mm, circle.radius_mm, own, float(np.sqrt(np.mean(own**2))))
+            scatter = fit_circle(ring).rms_mm  # the whole ring's, for the uncertainty
             n = len(use)
             d = 2.0 * circle.radius_mm
             # the centre: the fit's random part (an edge offset common to the whole rim does not move it);
             # the diameter: that, both ends' edge offset and the scale
-            csig = (circle.rms_mm * math.sqrt(2.0 / n),
-                    math.hypot(2.0 * circle.rms_mm * math.sqrt(2.0 / n), 2.0 * edge_bias, d * rel))
+            csig = (scatter * math.sqrt(2.0 / n),
+                    math.hypot(2.0 * scatter * math.sqrt(2.0 / n), 2.0 * edge_bias, d * rel))
             hprims = [FittedPrimitive(Circle2D(circle.center_mm, circle.radius_mm), hprims[0].rms_mm,
                                       hprims[0].max_mm, hprims[0].points, hprims[0].first, hprims[0].last)]
         elif not trusted.all():
