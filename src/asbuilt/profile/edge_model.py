@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from asbuilt.profile.outline import luminance, normal_profiles, smooth_along_ring
+from asbuilt.profile.outline import edge_sigma_px, luminance, normal_profiles, smooth_along_ring
 
 __all__ = ["edge_inside_dark_band", "fit_crease"]
 
@@ -84,6 +84,15 @@ def _inverse_quadratic(gram: dict[tuple[int, int], Any], rhs: list[Any], ridge: 
         solved.append((rhs[i] - sum((low[i, m][..., None] * solved[m] for m in range(i)), 0.0)) / low[i, i][..., None])
         quad = quad + np.sum(solved[i] ** 2, axis=-1)
     return np.asarray(quad)
+
+
+def _vertex_offset(y0: np.ndarray, y1: np.ndarray, y2: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """(N,) offset, in grid steps within ±0.5, of the vertex of the parabola through residuals ``y0, y1, y2``
+    (N,) one step before, at and after each best grid point; 0 where not ``ok`` or the three are not convex
+    (or not finite)."""
+    curv = y0 - 2.0 * y1 + y2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(ok & (curv > 0) & np.isfinite(curv), np.clip(0.5 * (y0 - y2) / curv, -0.5, 0.5), 0.0)
 
 
 def _search(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, sigma: float, grid: np.ndarray,
@@ -147,12 +156,10 @@ def _search(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, sigma: float,
     cols = np.arange(n)
     inside = (j > 0) & (j < len(grid) - 1) & np.isfinite(table[np.maximum(j - 1, 0), cols])
     jm, jp = np.clip(j - 1, 0, len(grid) - 1), np.clip(j + 1, 0, len(grid) - 1)
-    y0, y1, y2 = table[jm, cols], table[j, cols], table[jp, cols]
-    curv = y0 - 2.0 * y1 + y2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.where(inside & (curv > 0) & np.isfinite(curv), 0.5 * (y0 - y2) / curv, 0.0)
+    y1 = table[j, cols]
+    frac = _vertex_offset(table[jm, cols], y1, table[jp, cols], inside)
     widest = np.argmin(sse[cols, j], axis=1) == len(shadows) - 1
-    return grid[j] + np.clip(frac, -0.5, 0.5) * _GRID_PX, y1, inside, widest
+    return grid[j] + frac * _GRID_PX, y1, inside, widest
 
 
 def _blur_px(profiles: np.ndarray, x: np.ndarray, wall: np.ndarray, grid: np.ndarray, reach_px: float,
@@ -284,8 +291,6 @@ def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np
     """
     from scipy.special import ndtr
 
-    from asbuilt.profile.outline import edge_sigma_px
-
     pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
     nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
     out, moved = pts.copy(), np.zeros(len(pts), bool)
@@ -322,10 +327,8 @@ def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np
     part, band = np.linalg.solve(np.einsum("nsi,nsj->nij", chosen, chosen),
                                  np.einsum("nsi,ns->ni", chosen, target)[..., None])[..., 0].T
     inside = (k > 0) & (k < len(edges) - 1)
-    y0, y1, y2 = sse[rows, np.maximum(k - 1, 0)], sse[rows, k], sse[rows, np.minimum(k + 1, len(edges) - 1)]
-    curv = y0 - 2.0 * y1 + y2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.where(inside & (curv > 0), np.clip(0.5 * (y0 - y2) / curv, -0.5, 0.5), 0.0)
+    frac = _vertex_offset(sse[rows, np.maximum(k - 1, 0)], sse[rows, k], sse[rows, np.minimum(k + 1, len(edges) - 1)],
+                          inside)
     shift = np.where(inside & (band < (1.0 - BAND_DARKER) * part), edges[k] + frac * _GRID_PX, np.nan)
     go = np.flatnonzero(np.isfinite(shift))
     window = (go[:, None] + np.arange(-BAND_RUN, BAND_RUN + 1)[None, :]) % len(pts)
