@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.special import ndtr
 
-from asbuilt.profile.edge_model import edge_inside_dark_band, fit_crease
+from asbuilt.profile.edge_model import edge_beside_shadow_band, edge_inside_dark_band, fit_crease
 
 
 def _photo(crease_px: float, wall_px: float, sigma_px: float, rng: np.random.Generator) -> np.ndarray:
@@ -223,5 +223,55 @@ def test_no_point_moves_without_a_band_darker_than_the_part(inside: str, rng: np
             image *= (1.0 - 0.05 * np.clip((x - (edge - 5.0)) / 5.0, 0.0, 1.0))[None, :, None].astype(np.float32)
     points, normals = _hidden_side(image, edge)
     found, moved = edge_inside_dark_band(image, points, normals)
+    assert not moved.any()
+    np.testing.assert_array_equal(found, points)
+
+
+def _side_with_shadow(band_px: np.ndarray, shadow_share: float, rng: np.random.Generator) -> np.ndarray:
+    """(len(band_px), 120, 3) float32 linear BGR: a part (x < 40.3), the shadow band its hidden wall casts
+    ``band_px`` (one width per row) wide at ``shadow_share`` of the lit table's level, the lit table; blurred
+    by 1 px, noise of 0.003."""
+    x = np.arange(120, dtype=np.float64)[None, :, None]
+    part, table = np.array([0.45, 0.46, 0.46]), np.array([0.78, 0.80, 0.80])
+    u0 = ndtr((x - 40.3) / 1.0)
+    u1 = ndtr((x - 40.3 - band_px[:, None, None]) / 1.0)
+    image = part * (1 - u0) + shadow_share * table * (u0 - u1) + table * u1
+    return (image + rng.normal(0, 0.003, image.shape)).astype(np.float32)
+
+
+def _side(rows: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    y = np.arange(10.0, rows - 10.0)
+    return np.column_stack([x[10:rows - 10], y]), np.tile([1.0, 0.0], (len(y), 1))
+
+
+def test_the_parts_edge_beside_a_narrow_shadow_band_is_found_from_the_shadows_depth(rng: np.random.Generator
+                                                                                    ) -> None:
+    """A light beside the camera: a shadow 3.5 px wide beyond one stretch of the side (its level can be read,
+    37 % of the table's) and 1 px wide beyond the rest, where the blurred band only dips and the step's
+    half level lies 0.9 px inside the edge (benchmark photo 3030/16: a side read 1 px inside, width -0.22 %).
+    With the shadow's depth read on the wide stretch, the narrow stretch moves out onto the edge; the wide
+    one stays."""
+    rows = 200
+    band = np.where(np.arange(rows) < 100, 3.5, 1.0)
+    image = _side_with_shadow(band, 0.37, rng)
+    found_x = np.where(band > 2, 40.3, 40.3 - 0.9)
+    points, normals = _side(rows, found_x)
+    found, moved = edge_beside_shadow_band(image, points, normals)
+    narrow = band[10:rows - 10] < 2
+    assert moved[narrow].mean() > 0.8
+    assert abs(float(np.median(found[narrow & moved, 0])) - 40.3) < 0.2
+    assert np.mean(np.abs(found[~narrow, 0] - 40.3) < 0.3) > 0.9
+    assert np.abs(found[:, 1] - points[:, 1]).max() < 1e-9
+
+
+@pytest.mark.parametrize("case", ["all narrow", "shallow"])
+def test_no_point_moves_without_a_wide_deep_shadow_to_read_its_depth(case: str, rng: np.random.Generator) -> None:
+    """Without a stretch where the band is wide, or where the band is faint (80 % of the table: not a shadow
+    whose depth is known), the bands' depth is not known and no point moves."""
+    rows = 200
+    band = np.full(rows, 1.0) if case == "all narrow" else np.where(np.arange(rows) < 100, 3.5, 1.0)
+    image = _side_with_shadow(band, 0.37 if case == "all narrow" else 0.8, rng)
+    points, normals = _side(rows, np.full(rows, 40.3 - 0.9))
+    found, moved = edge_beside_shadow_band(image, points, normals)
     assert not moved.any()
     np.testing.assert_array_equal(found, points)

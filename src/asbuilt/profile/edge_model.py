@@ -31,12 +31,23 @@ edge; where it is darker than the part, the step found may be its outer edge, an
 :func:`edge_inside_dark_band` fits the part's edge inside it as one blurred step from the part's level
 to the band's, on the profile clear of the outer step.
 
+A band narrower than the blur shows no level of its own: blurred, it only dips the profile (or, beside a
+bright table, shifts its one step outwards), and the depth of the dip trades against its width. The
+half level of the part's step then lies up to a pixel inside the part's edge (benchmark photo 3030/16:
+a 1.1 px shadow at 37 % of the table's light, the side read 0.9 px inside). One light's shadow keeps the
+same share of the table's light everywhere (the ambient's), and where a band is wide (2 px and twice the
+blur) that share can be read; :func:`edge_beside_shadow_band` reads it there and fits every profile with
+the band's level that share of its table's, which leaves the edge and the band's width to fit. Photos
+without a wide, deep band of one depth (shadows of two lights lit by each other, a light whose shadows
+are faint) are left as they are.
+
 No library in the stack fits such a layered edge (OpenCV refines corners and threshold crossings), so
 it is written here as batched numpy least squares.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from typing import Any
@@ -45,7 +56,7 @@ import numpy as np
 
 from asbuilt.profile.outline import edge_sigma_px, luminance, normal_profiles, smooth_along_ring
 
-__all__ = ["edge_inside_dark_band", "fit_crease"]
+__all__ = ["edge_beside_shadow_band", "edge_inside_dark_band", "fit_crease"]
 
 _STEP_PX = 0.25  # sampling step along the normal
 _GRID_PX = 0.25  # grid of the edge search
@@ -330,6 +341,16 @@ def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np
     frac = _vertex_offset(sse[rows, np.maximum(k - 1, 0)], sse[rows, k], sse[rows, np.minimum(k + 1, len(edges) - 1)],
                           inside)
     shift = np.where(inside & (band < (1.0 - BAND_DARKER) * part), edges[k] + frac * _GRID_PX, np.nan)
+    return _move_along_runs(pts, nrm, shift)
+
+
+def _move_along_runs(pts: np.ndarray, nrm: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(points (N, 2) moved by shift (N,) px along their normals, moved (N,) bool)``, only where the shift is
+    finite, more than 60 % of the ``±BAND_RUN`` ring neighbours shift within ``BAND_AGREE_PX`` of their median
+    and the point too, and the neighbours' normals turn less than ``BAND_TURN_DEG``: a shadow band lies along
+    a side, while a lone fit is noise or the part's own texture, and near a corner the profiles cross the
+    other side."""
+    out, moved = pts.copy(), np.zeros(len(pts), bool)
     go = np.flatnonzero(np.isfinite(shift))
     window = (go[:, None] + np.arange(-BAND_RUN, BAND_RUN + 1)[None, :]) % len(pts)
     around = shift[window]
@@ -340,3 +361,128 @@ def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np
     out[go] += shift[go, None] * nrm[go]
     moved[go] = True
     return out, moved
+
+
+SHADOW_WIDE_PX = 2.0  # a band at least this wide (and twice the blur) shows its own level: the shadow's depth
+SHADOW_DEEP = 0.55  # ... a shadow band (one light's) is at most this share of the table's level beyond it
+SHADOW_APART = 0.10  # ... and differs from the part by at least this share of the table's level
+SHADOW_SPREAD = 0.05  # ... one shadow's bands agree on the share within this (and its interquartile range)
+SHADOW_MIN_POINTS = BAND_RUN + 1  # ... seen on at least this many of every third point of the outline
+_SHADOW_WIDTHS = np.arange(0.0, 5.0 + 1e-9, _GRID_PX)  # band widths tried (px)
+_SHADOW_EDGES = np.arange(-2.5, 2.5 + 1e-9, _GRID_PX)  # the part's edge tried, about the point (px)
+_SHADOW_X = np.arange(-5.0, 8.0 + 1e-9, _STEP_PX)  # the profile's samples about the point (px)
+
+
+@functools.lru_cache(maxsize=8)
+def _band_model(sigma: float, free: bool, ratio: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The part | band | table profile on ``_SHADOW_X`` for every edge of ``_SHADOW_EDGES`` and band width:
+    ``(basis (E, W, S, k), q (S, E W k))``, ``q`` an orthonormal basis of each (E, W)'s span side by side.
+
+    ``free``: the part's, the band's and the table's levels (k = 3), for widths from one grid step (a band
+    of no width has no level of its own); else the band's level ``ratio`` of the table's, the part's and the
+    table's levels (k = 2), for widths from 0. Cached: the same blur's model serves every photo.
+    """
+    from scipy.special import ndtr
+
+    x, edges = _SHADOW_X, _SHADOW_EDGES
+    widths = _SHADOW_WIDTHS[1:] if free else _SHADOW_WIDTHS
+    f1 = ndtr((x[None, None, :] - edges[:, None, None] - widths[None, :, None]) / sigma)  # (E, W, S)
+    f0 = np.broadcast_to(ndtr((x[None, None, :] - edges[:, None, None]) / sigma), f1.shape)
+    levels = [1.0 - f0, f0 - f1, f1] if free else [1.0 - f0, ratio * (f0 - f1) + f1]
+    basis = np.stack(levels, axis=3)
+    e, w, s, k = basis.shape
+    q = np.ascontiguousarray(np.linalg.qr(basis.reshape(e * w, s, k))[0].transpose(1, 0, 2).reshape(s, e * w * k))
+    basis.setflags(write=False)
+    q.setflags(write=False)
+    return basis, q
+
+
+def _sse(prof: np.ndarray, model: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(N, E, W) residual sum of squares of each profile (N, S) fitted by least squares on each basis of
+    ``model`` (:func:`_band_model`)."""
+    basis, q = model
+    e, w, _, k = basis.shape
+    along = prof @ q  # (N, E W k): one matrix product
+    along *= along
+    energy = along[:, 0::k] + along[:, 1::k] if k == 2 else along[:, 0::k] + along[:, 1::k] + along[:, 2::k]
+    return (np.sum(prof * prof, axis=1)[:, None] - energy).reshape(len(prof), e, w)
+
+
+def _wide_shadows(prof: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which ring-ordered profiles (N, S) show a wide, deep shadow band beyond the part, and its level's share
+    of the table's: ``(wide (N,) bool, share (N,))``, from the best free fit of each."""
+    widths = _SHADOW_WIDTHS[1:]
+    model = _band_model(sigma, True)
+    basis = model[0]
+    sse = _sse(prof, model)
+    ke, kw = np.unravel_index(np.argmin(sse.reshape(len(prof), -1), axis=1), sse.shape[1:])
+    chosen = basis[ke, kw]  # (N, S, 3)
+    across = chosen.transpose(0, 2, 1)
+    part, band, table = np.linalg.solve(across @ chosen + 1e-9 * np.eye(3), across @ prof[..., None])[..., 0].T
+    # wide enough to show its level, its table's level in the profile, the edge inside the range tried
+    wide = ((widths[kw] >= max(SHADOW_WIDE_PX, 2.0 * sigma)) & (widths[kw] <= _SHADOW_X[-1] - 3.0 * sigma - 1.0)
+            & (ke > 0) & (ke < len(_SHADOW_EDGES) - 1) & (table > 0) & (band < SHADOW_DEEP * table)
+            & (np.abs(band - part) >= SHADOW_APART * table))
+    share = np.where(wide, band / np.where(table > 0, table, 1.0), np.nan)
+    # a shadow lies along a side: a wide band counts where most of its ring neighbours are as wide and as deep
+    near = (np.arange(len(prof))[:, None] + np.arange(-3, 4)[None, :]) % len(prof)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # no wide band around: NaN
+        local = np.nanmedian(share[near], axis=1)
+    wide &= np.sum(np.abs(share[near] - local[:, None]) <= SHADOW_SPREAD, axis=1) >= 5
+    return wide, share
+
+
+def edge_beside_shadow_band(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """Edge points (N, 2) beside a hidden wall moved onto the part's edge where a shadow band lies beyond it,
+    the band's depth read where the photo shows it wide (see the module notes).
+
+    Each luminance profile (bicubic, averaged over ±4 ring neighbours) is fitted as part | band | table,
+    blurred: first with the band's level free, on every third point, to find the bands wide enough to show
+    their level (``SHADOW_WIDE_PX`` and twice the blur, ``SHADOW_DEEP`` of the table's level or darker, apart
+    from the part's, along runs of the ring); the blur is the trial that fits those best. Where at least
+    ``SHADOW_MIN_POINTS`` such bands agree on the share of the table's light the shadow keeps (interquartile
+    range within ``SHADOW_SPREAD``; a single light's shadow), every profile is fitted again with the band's
+    level that share of its table's: the part's edge and the band's width every 0.25 px (edge refined by a
+    parabola), the part's and the table's levels by least squares. A point moves to that edge where a band
+    at least 0.5 px wide was fitted, the edge is not at an end of its range, and most of its ring neighbours,
+    along a straight stretch, move by about as much (as in :func:`edge_inside_dark_band`).
+
+    Returns
+    -------
+    (points (N, 2) px, moved (N,) bool)
+    """
+    pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
+    out, moved = pts.copy(), np.zeros(len(pts), bool)
+    if len(pts) < 3 * SHADOW_MIN_POINTS:
+        return out, moved
+    prof = smooth_along_ring(normal_profiles(luminance(linear), pts, nrm, _SHADOW_X, cubic=True), 4)
+    every_third = prof[::3]
+    # most photos show no wide, deep band at a first blur: they stop here
+    wide, share = _wide_shadows(every_third, _SIGMAS[_START_SIGMA])
+    if wide.sum() < SHADOW_MIN_POINTS:
+        return out, moved
+    # the blur that fits those bands best, and the bands at that blur
+    candidates = every_third[wide]
+    misfit = [np.sum(_sse(candidates, _band_model(s, True)).reshape(len(candidates), -1).min(axis=1))
+              for s in _SIGMAS[:6]]
+    sigma = _SIGMAS[int(np.argmin(misfit))]
+    if sigma != _SIGMAS[_START_SIGMA]:
+        wide, share = _wide_shadows(every_third, sigma)
+        if wide.sum() < SHADOW_MIN_POINTS:
+            return out, moved
+    q1, ratio, q3 = np.percentile(share[wide], [25, 50, 75])
+    if q3 - q1 > SHADOW_SPREAD:
+        return out, moved
+    sse = _sse(prof, _band_model(sigma, False, float(ratio)))
+    rows = np.arange(len(pts))
+    kw = np.argmin(sse.min(axis=1), axis=1)
+    col = sse[rows, :, kw]  # (N, E): the best width's residuals along the edges tried
+    ke = np.argmin(col, axis=1)
+    last = len(_SHADOW_EDGES) - 1
+    inside = (ke > 0) & (ke < last) & (_SHADOW_WIDTHS[kw] >= 0.5) & (kw < len(_SHADOW_WIDTHS) - 1)
+    frac = _vertex_offset(col[rows, np.maximum(ke - 1, 0)], col[rows, ke], col[rows, np.minimum(ke + 1, last)], inside)
+    shift = np.where(inside, _SHADOW_EDGES[ke] + frac * _GRID_PX, np.nan)
+    return _move_along_runs(pts, nrm, shift)

@@ -182,7 +182,11 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     the place where the part's colour ends (:func:`~asbuilt.profile.outline.part_colour_ends_inside`). Where neither
     moves a point, a band darker than the part whose inner edge is no sharp step (wide and faint) is fitted
     (:func:`~asbuilt.profile.edge_model.edge_inside_dark_band`; benchmark photo 3030/10, a 3.4 px band 13 % darker
-    than the part beside a JPEG's half-resolution colour: height +1.67 %; +0.005 % now). A point placed by colour
+    than the part beside a JPEG's half-resolution colour: height +1.67 %; +0.005 % now). Where the band is
+    narrower than the blur it only dips the profile, and the step's half level lies up to a pixel inside the
+    part's edge; with the shadow's depth read where a band is wide, every hidden point is fitted again
+    (:func:`~asbuilt.profile.edge_model.edge_beside_shadow_band`; benchmark photo 3030/16, a 1.1 px band beside a
+    3.5 px one: width -0.22 %; -0.04 % now). A point placed by colour
     alone there is moved in onto a sharp fall of brightness inside it
     (:func:`~asbuilt.profile.outline.shadow_starts_inside`): the part's edge is not beyond the place where its own
     light ends. A wall up to ``THIN_WALL_PX`` in view may have such a band beyond it too; where the part's colour
@@ -207,7 +211,7 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     luminance step that is the foot (measured on a JPEG photo with a 21 px wall: the same scene without
     JPEG has no such points).
     """
-    from asbuilt.profile.edge_model import edge_inside_dark_band, fit_crease
+    from asbuilt.profile.edge_model import edge_beside_shadow_band, edge_inside_dark_band, fit_crease
     from asbuilt.profile.outline import (
         is_crease_of_wall,
         part_colour_ends_inside,
@@ -279,6 +283,8 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
         # neither: a band darker than the part without a sharp step at its inner edge (wide and faint)
         unmoved = np.flatnonzero(np.sum((inside - pts[hidden]) * nrm[hidden], axis=1) > -0.25)
         inside[unmoved] = edge_inside_dark_band(linear, inside[unmoved], nrm[hidden][unmoved])[0]
+        # a band narrower than the blur only dips the profile: fitted with the shadow's depth where it is wide
+        inside = edge_beside_shadow_band(linear, inside, nrm[hidden])[0]
         if by_colour is not None:  # placed by colour: not beyond the place where the part's own light ends
             placed = np.flatnonzero(np.asarray(by_colour, bool)[hidden])
             if placed.size:
