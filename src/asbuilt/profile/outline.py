@@ -100,8 +100,15 @@ def linear_channels(image: np.ndarray) -> np.ndarray:
 
 
 def luminance(linear: np.ndarray) -> np.ndarray:
-    """(H, W) float32 luminance of a linear-light (H, W, 3) BGR image; a (H, W) one is returned as it is."""
-    return linear @ _LUMA_BGR.astype(np.float32) if linear.ndim == 3 else linear
+    """(H, W) luminance of a linear-light (H, W, 3) BGR image (float32, or float64 for float64); a (H, W) one
+    is returned as it is."""
+    import cv2
+
+    if linear.ndim != 3:
+        return linear
+    if linear.dtype in (np.float32, np.float64):  # a third of the matrix product's time (5 ms at 3 MP)
+        return cv2.transform(np.ascontiguousarray(linear), _LUMA_BGR[None, :].astype(linear.dtype))
+    return linear @ _LUMA_BGR.astype(np.float32)
 
 
 def linear_gray(image: np.ndarray) -> np.ndarray:
