@@ -22,7 +22,7 @@ two lights. The measurement gets the camera calibration (``--calibration``) and 
 
 **Held out.** ``--held-out`` draws the same 44 kinds of photo with another seed (``HELD_OUT_SEED``):
 the methods were developed against the photos above, and these tell how far that carries. Some of
-those photos have since been looked at to find causes of error (3030: photos 10, 18, 35), so
+those photos have since been looked at to find causes of error (3030: photos 10, 18, 35; 7777: 1, 29), so
 ``--seed N`` draws the set with a seed of one's choice (``results/measure_held_out_N.json``): a seed
 measured once and never looked into is a fresh test.
 

@@ -208,6 +208,20 @@ def test_the_parts_edge_is_found_inside_a_wide_faint_shadow_band(found_off_px: f
     assert np.abs(found[:, 1] - points[:, 1]).max() < 1e-9
 
 
+@pytest.mark.parametrize("found_off_px", [-0.2, 0.0])
+def test_the_parts_edge_is_found_inside_a_five_pixel_shadow_band(found_off_px: float, rng: np.random.Generator
+                                                                ) -> None:
+    """A part, a 5 px shadow band 20 % darker than it, the lit table (a side light, as on fresh benchmark photo
+    7777/1, whose side was read on the band's outer edge: height +1.49 %): the points move in onto the part's
+    edge."""
+    edge, band_px = 38.3, 5.0
+    image = _layered([[0.34, 0.35, 0.35], [0.27, 0.28, 0.28], [0.78, 0.80, 0.80]], [edge, edge + band_px], 1.0, rng)
+    points, normals = _hidden_side(image, edge + band_px + found_off_px)
+    found, moved = edge_inside_dark_band(image, points, normals)
+    assert moved.mean() > 0.9
+    assert abs(float(np.median(found[moved, 0])) - edge) < 0.25
+
+
 @pytest.mark.parametrize("inside", ["clean step", "shading", "band as dark as the part"])
 def test_no_point_moves_without_a_band_darker_than_the_part(inside: str, rng: np.random.Generator) -> None:
     """A clean step, a part whose own shading darkens it by 5 % over its last 5 px, and a band as dark as the

@@ -267,6 +267,11 @@ def fit_crease(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, w
 #: inside the step found (px): that step's contrast is ten times the band's, and its shape is only near a
 #: blurred step's (at 1.5 px, photos 2026/0, 8080/16, 4242/0 and 5050/17 kept errors of 0.18-0.44 %)
 BAND_CLEAR_PX = 1.0
+#: ... and searched up to this far inside it (px): fresh benchmark photo 7777/1 (side light, JPEG) had a 5.0-5.2 px
+#: band 20 % darker than the part, just beyond a reach of 5 px (height +1.49 %; +0.07 % now). From 5.5 px on,
+#: the longer profile took photo 4242/0's band, as dark as the part, for the part at a corner that the shorter
+#: one had moved in (width -0.04 % -> +0.34 %)
+BAND_REACH_PX = 5.25
 BAND_OUTER_PX = 0.5  # ... the step found lies within this much of the point
 BAND_DARKER = 0.10  # ... a band is darker than the part by at least this share of the part's level
 BAND_RUN = 10  # ... a point moves where most of its ±BAND_RUN ring neighbours move by about as much
@@ -274,8 +279,8 @@ BAND_AGREE_PX = 0.75  # ... within this much of their median
 BAND_TURN_DEG = 35.0  # ... and along a straight stretch: its neighbours' normals turn less than this
 
 
-def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, *, reach_px: float = 5.0
-                          ) -> tuple[np.ndarray, np.ndarray]:
+def edge_inside_dark_band(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray, *,
+                          reach_px: float = BAND_REACH_PX) -> tuple[np.ndarray, np.ndarray]:
     """Edge points (N, 2) beside a hidden wall moved in onto the part's edge, where the step found is the outer
     edge of a shadow band darker than the part (see the module notes).
 
