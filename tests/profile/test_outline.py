@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from asbuilt.profile.fit import fit_circle
-from asbuilt.profile.outline import linear_gray, normal_profiles, refine_ring, trace_regions
+from asbuilt.profile.outline import linear_gray, luminance, normal_profiles, refine_ring, trace_regions
 
 
 @pytest.mark.parametrize("blur", [0.5, 1.2])
@@ -198,3 +198,16 @@ def test_normal_profiles_of_no_points_are_empty() -> None:
     none = np.zeros((0, 2))
     assert normal_profiles(np.zeros((20, 30, 3), np.float32), none, none, offsets).shape == (0, 17, 3)
     assert normal_profiles(np.zeros((20, 30), np.float32), none, none, offsets).shape == (0, 17)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_luminance_weighs_linear_bgr_by_rec709(dtype: type, rng: np.random.Generator) -> None:
+    """The luminance of a linear BGR image is 0.0722 B + 0.7152 G + 0.2126 R, in the image's float type; a grey
+    (H, W) image is its own luminance."""
+    image = rng.random((7, 5, 3)).astype(dtype)
+    lum = luminance(image)
+    assert lum.shape == (7, 5) and lum.dtype == dtype
+    expected = 0.0722 * image[..., 0] + 0.7152 * image[..., 1] + 0.2126 * image[..., 2]
+    np.testing.assert_allclose(lum, expected, rtol=1e-6, atol=1e-7)
+    grey = image[..., 1]
+    assert luminance(grey) is grey
