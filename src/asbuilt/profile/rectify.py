@@ -214,6 +214,7 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     from asbuilt.profile.edge_model import edge_beside_shadow_band, edge_inside_dark_band, fit_crease
     from asbuilt.profile.outline import (
         is_crease_of_wall,
+        luminance,
         part_colour_ends_inside,
         ring_normals,
         shadow_starts_inside,
@@ -276,19 +277,20 @@ def outline_to_mm(linear: np.ndarray, points_px: np.ndarray, normals: np.ndarray
     # part's shadow: a step found on the shadow's outer edge moves in onto the part's
     hidden = np.flatnonzero(wall <= 0.25)
     if hidden.size:
-        inside = step_inside_dark_band(linear, pts[hidden], nrm[hidden], reach_px=SHADOW_REACH_PX,
+        lum = luminance(linear)  # once for the four luminance tests below (the colour test takes the channels)
+        inside = step_inside_dark_band(lum, pts[hidden], nrm[hidden], reach_px=SHADOW_REACH_PX,
                                        darker=SHADOW_DARKER)
         inside = part_colour_ends_inside(linear, inside, nrm[hidden], reach_px=SHADOW_REACH_PX,
                                          darker=SHADOW_DARKER)
         # neither: a band darker than the part without a sharp step at its inner edge (wide and faint)
         unmoved = np.flatnonzero(np.sum((inside - pts[hidden]) * nrm[hidden], axis=1) > -0.25)
-        inside[unmoved] = edge_inside_dark_band(linear, inside[unmoved], nrm[hidden][unmoved])[0]
+        inside[unmoved] = edge_inside_dark_band(lum, inside[unmoved], nrm[hidden][unmoved])[0]
         # a band narrower than the blur only dips the profile: fitted with the shadow's depth where it is wide
-        inside = edge_beside_shadow_band(linear, inside, nrm[hidden])[0]
+        inside = edge_beside_shadow_band(lum, inside, nrm[hidden])[0]
         if by_colour is not None:  # placed by colour: not beyond the place where the part's own light ends
             placed = np.flatnonzero(np.asarray(by_colour, bool)[hidden])
             if placed.size:
-                inside[placed] = shadow_starts_inside(linear, inside[placed], nrm[hidden][placed],
+                inside[placed] = shadow_starts_inside(lum, inside[placed], nrm[hidden][placed],
                                                       reach_px=SHADOW_START_REACH_PX, min_drop=SHADOW_START_DROP)
         mm[hidden] = mapping.to_plane(inside, thickness_mm)
     if thickness_mm <= 0.0:
