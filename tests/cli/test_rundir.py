@@ -6,27 +6,53 @@ from pathlib import Path
 
 import pytest
 
-from asbuilt.io.rundir import staged_output_dir
+from asbuilt.errors import InputError
+from asbuilt.io.rundir import RUN_MARK, staged_output_dir
 
 
 def test_success_replaces_previous_run(tmp_path: Path) -> None:
     out = tmp_path / "run"
     out.mkdir()
     (out / "old.txt").write_text("old")
+    (out / RUN_MARK).write_text("")
     with staged_output_dir(out) as staging:
         assert staging != out and staging.parent == out.parent
         (staging / "new.txt").write_text("new")
         assert (out / "old.txt").exists()  # the old run stays until the new one is complete
-    assert sorted(p.name for p in out.iterdir()) == ["new.txt"]
+    assert sorted(p.name for p in out.iterdir()) == sorted([RUN_MARK, "new.txt"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    with staged_output_dir(out) as staging:  # a run's folder is marked: the next run replaces it
+        (staging / "newer.txt").write_text("newer")
+    assert sorted(p.name for p in out.iterdir()) == sorted([RUN_MARK, "newer.txt"])
+
+
+def test_a_folder_no_run_wrote_is_refused_before_the_run(tmp_path: Path) -> None:
+    (tmp_path / "scan.ply").write_text("the user's input")
+    with pytest.raises(InputError, match="no asbuilt run wrote"), staged_output_dir(tmp_path):
+        raise AssertionError("the run must not start")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scan.ply"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with staged_output_dir(empty) as staging:
+        (staging / "result.txt").write_text("result")
+    assert (empty / "result.txt").is_file()
+
+
+def test_a_run_folder_is_as_open_as_the_umask_makes_folders(tmp_path: Path) -> None:
+    with staged_output_dir(tmp_path / "run"):
+        pass
+    made = tmp_path / "made"
+    made.mkdir()
+    assert (tmp_path / "run").stat().st_mode & 0o777 == made.stat().st_mode & 0o777
 
 
 def test_failure_leaves_previous_run_untouched(tmp_path: Path) -> None:
     out = tmp_path / "run"
     out.mkdir()
     (out / "old.txt").write_text("old")
+    (out / RUN_MARK).write_text("")
     with pytest.raises(RuntimeError), staged_output_dir(out) as staging:
         (staging / "half.txt").write_text("half")
         raise RuntimeError("boom")
-    assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
+    assert sorted(p.name for p in out.iterdir()) == sorted([RUN_MARK, "old.txt"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]

@@ -3,10 +3,15 @@
 A command writes into a hidden staging folder beside ``--out``; on success the staging folder
 replaces ``--out`` (an older run there is moved aside first, then removed); on any error the staging
 folder is removed and ``--out`` is left as it was. A crash never leaves a half-written run folder.
+
+Replacing ``--out`` removes what it held, so only a folder that is empty or that an earlier asbuilt
+run wrote (it holds the mark file ``RUN_MARK``) is replaced; any other folder (a folder of photos or
+scans, the inputs' own) is refused before the command starts.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -15,7 +20,15 @@ from pathlib import Path
 
 from asbuilt.errors import InputError
 
-__all__ = ["staged_output_dir"]
+__all__ = ["RUN_MARK", "staged_output_dir"]
+
+#: the file every run folder holds: a folder with it may be replaced by a new run
+RUN_MARK = ".asbuilt-run"
+
+
+def _replaceable(folder: Path) -> bool:
+    """May ``folder`` (an existing folder) be replaced by a run: is it empty or an earlier run's?"""
+    return (folder / RUN_MARK).is_file() or not any(folder.iterdir())
 
 
 @contextmanager
@@ -25,18 +38,32 @@ def staged_output_dir(outdir: str | Path) -> Iterator[Path]:
     Raises
     ------
     InputError
-        ``outdir`` exists and is a file, or its parent folder cannot be written.
+        ``outdir`` exists and is a file or a folder that holds files no asbuilt run wrote, or its
+        parent folder cannot be written.
     """
+    from asbuilt import __version__
+
     target = Path(outdir).expanduser().resolve()
     if target.exists() and not target.is_dir():
         raise InputError(f"output folder {target} exists and is a file", hint="choose another --out")
+    if target.is_dir() and not _replaceable(target):
+        raise InputError(
+            f"output folder {target} holds files that no asbuilt run wrote; a run replaces its --out "
+            "folder whole, and would delete them",
+            hint="give --out a new or empty folder (or the folder of an earlier run, which is replaced)",
+        )
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
     except OSError as exc:
         raise InputError(f"cannot create the output folder {target}: {exc.strerror}", hint="check --out") from None
+    umask = os.umask(0)
+    os.umask(umask)
+    staging.chmod(0o777 & ~umask)  # mkdtemp makes it private (0700); a run folder is as open as any folder made
     try:
         yield staging
+        (staging / RUN_MARK).write_text(f"written by asbuilt {__version__}; a new run with this folder as --out "
+                                        "replaces it whole\n")
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
