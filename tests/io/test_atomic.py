@@ -93,3 +93,11 @@ def test_output_folder_must_exist(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="does not exist"):
         write_point_cloud(tmp_path / "missing" / "c.ply", PointCloud(np.zeros((3, 3))))
     assert not os.listdir(tmp_path)
+
+
+def test_a_folder_or_a_missing_folder_as_the_target_is_an_input_error(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="is a folder"):
+        atomic_write_text(tmp_path, "x")
+    with pytest.raises(InputError, match="does not exist"):
+        atomic_write_text(tmp_path / "missing" / "c.json", "x")
+    assert list(tmp_path.iterdir()) == []

@@ -284,6 +284,15 @@ def test_messages_say_what_is_wrong(tmp_path: Path, cloud: PointCloud, write_byt
         read_point_cloud(write_bytes("bin.xyz", bytes(range(128, 256)) * 4))
 
 
+def test_a_binary_ply_with_more_rows_than_its_header_declares_is_refused(write_bytes: Writer) -> None:
+    header = (b"ply\nformat binary_little_endian 1.0\nelement vertex %d\nproperty float x\nproperty float y\n"
+              b"property float z\nend_header\n")
+    rows = np.arange(300, dtype="<f4").tobytes()  # 100 points
+    assert len(read_point_cloud(write_bytes("ok.ply", header % 100 + rows))) == 100
+    with pytest.raises(InputError, match="1080 bytes follow the 10 vertex rows"):
+        read_point_cloud(write_bytes("short.ply", header % 10 + rows))
+
+
 def test_header_only_and_vertexless_ply(write_bytes: Writer) -> None:
     header_only = (
         b"ply\nformat binary_little_endian 1.0\nelement vertex 0\nproperty double x\nproperty double y\n"

@@ -109,6 +109,15 @@ def test_mat_command(tmp_path: Path) -> None:
     assert (tmp_path / "mat.svg").read_text().startswith("<svg")
 
 
+def test_mat_writes_all_three_files_or_none(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "mat.json").mkdir()  # the layout's name is taken by a folder: refused before the PDF is written
+    assert run(["-q", "mat", "--out", str(tmp_path / "mat.pdf")]) == InputError.exit_code
+    assert "is a folder" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mat.json"]
+    assert run(["-q", "mat", "--marker-mm", "-5", "--out", str(tmp_path / "neg.pdf")]) == InputError.exit_code
+    assert "positive" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(("make", "code", "message"), [
     ("no_reference", DetectionError.exit_code, "no ArUco marker"),
     ("blurred", ImageQualityError.exit_code, "focus"),

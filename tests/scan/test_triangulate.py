@@ -110,6 +110,9 @@ def test_size_mismatch_and_bad_calibration_files(rig) -> None:  # type: ignore[n
     assert abs(again.baseline_mm - calib.baseline_mm) < 1e-9
     with pytest.raises(InputError, match="missing 'projector'"):
         ProCamCalibration.from_dict({"camera": calib.camera.to_dict()})
+    for key, value in (("info", "abc"), ("rms_px", {"camera": "abc"})):
+        with pytest.raises(InputError, match="rms_px"):
+            ProCamCalibration.from_dict({**calib.to_dict(), key: value})
 
 
 @pytest.mark.parametrize("axes", [("x", "y"), ("x",)])

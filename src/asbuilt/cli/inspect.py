@@ -63,7 +63,7 @@ def inspect_command(
     out: Annotated[Path, typer.Option("--out", help="Run folder (replaced when the run succeeds).")] = Path(
         "inspection"
     ),
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the randomised steps.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the randomised steps.")] = 0,
     json_output: Annotated[bool, typer.Option("--json", help="Print inspection.json on stdout.")] = False,
 ) -> None:
     """Align a scan to its nominal CAD and report signed deviations; exit 10 when the verdict is fail."""

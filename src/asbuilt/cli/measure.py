@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -91,9 +92,14 @@ def mat_command(
 
     if out.suffix.lower() != ".pdf":
         raise InputError(f"--out {out}: expected a .pdf file name (the .svg and .json are written beside it)")
+    if not (math.isfinite(marker_mm) and marker_mm > 0.0):
+        raise InputError(f"--marker-mm {marker_mm}: the marker side must be a positive length in mm")
     layout = mat_layout(size, dictionary=dictionary, marker_mm=marker_mm, per_side=per_side)
-    if not out.parent.exists():
+    if not out.parent.is_dir():
         raise InputError(f"--out {out}: the folder {out.parent} does not exist")
+    for target in (out, out.with_suffix(".svg"), out.with_suffix(".json")):  # all three, or none written
+        if target.is_dir():
+            raise InputError(f"--out {out}: {target} is a folder", hint="choose another --out")
     atomic_write_bytes(out, mat_pdf(layout))
     atomic_write_text(out.with_suffix(".svg"), mat_svg(layout))
     atomic_write_text(out.with_suffix(".json"), json.dumps(layout.to_dict(), indent=2) + "\n")

@@ -20,6 +20,12 @@ sl_app = typer.Typer(name="sl", help="Structured-light scanning: patterns, captu
                      no_args_is_help=True, add_completion=False)
 
 
+#: Poisson octree depths beyond this need more memory than a workstation has (each level: 8x the cells)
+MAX_POISSON_DEPTH = 12
+#: the largest projector side accepted (pixels): an 8K projector is 7680 wide
+MAX_PROJECTOR_PX = 16384
+
+
 def _parse_size(text: str, option: str) -> tuple[int, int]:
     parts = text.lower().replace(" ", "").split("x")
     try:
@@ -28,6 +34,9 @@ def _parse_size(text: str, option: str) -> tuple[int, int]:
         raise InputError(f"{option} {text!r}: expected WIDTHxHEIGHT, e.g. 1280x800") from None
     if w < 8 or h < 8:
         raise InputError(f"{option} {text!r}: at least 8x8 pixels")
+    if max(w, h) > MAX_PROJECTOR_PX:
+        raise InputError(f"{option} {text!r}: at most {MAX_PROJECTOR_PX} pixels a side",
+                         hint="give the projector's own resolution, e.g. 1920x1080")
     return w, h
 
 
@@ -63,7 +72,8 @@ def reconstruct_command(
     patterns: Annotated[Path | None, typer.Option("--patterns", help="patterns.json, when the capture folder "
                                                    "has none.")] = None,
     watertight: Annotated[bool, typer.Option("--watertight", help="Also a watertight Poisson mesh.")] = False,
-    poisson_depth: Annotated[int, typer.Option("--poisson-depth", help="Octree depth of Poisson.")] = 9,
+    poisson_depth: Annotated[int, typer.Option("--poisson-depth", min=1, max=MAX_POISSON_DEPTH,
+                                               help="Octree depth of Poisson.")] = 9,
     no_filter: Annotated[bool, typer.Option("--no-filter", help="Keep outliers.")] = False,
     statistical: Annotated[bool, typer.Option("--statistical-filter", help="Also Open3D's statistical outlier "
                                                "removal (slower).")] = False,
@@ -198,8 +208,9 @@ def merge_command(
                                                    "mm).")] = None,
     axis_dir: Annotated[str | None, typer.Option("--axis-dir", help="Turntable axis direction X,Y,Z (camera "
                                                  "frame).")] = None,
-    poisson_depth: Annotated[int, typer.Option("--poisson-depth", help="Octree depth of the merged mesh.")] = 9,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of plane fitting and global registration.")] = 0,
+    poisson_depth: Annotated[int, typer.Option("--poisson-depth", min=1, max=MAX_POISSON_DEPTH,
+                                               help="Octree depth of the merged mesh.")] = 9,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of plane fitting and global registration.")] = 0,
 ) -> None:
     """Merge scans of several part poses into one cloud (and a Poisson mesh) in the first scan's frame."""
     from asbuilt.io.rundir import staged_output_dir

@@ -14,6 +14,7 @@ import keyword
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -76,6 +77,34 @@ def _first_triplet(names: set[str], options: tuple[tuple[str, str, str], ...]) -
     return None
 
 
+def _check_no_trailing_data(path: Path, ply: Any) -> None:
+    """Raise when a binary PLY of fixed-size rows holds more bytes than its header declares.
+
+    plyfile reads the declared number of rows and stops: a header whose vertex count is too small (a
+    writer that wrote the count before the data was complete, two files joined) would lose the rest of
+    the points without a word. Files with list properties (faces) have no fixed size and are not checked.
+    """
+    from plyfile import PlyListProperty
+
+    if ply.text or any(isinstance(prop, PlyListProperty) for el in ply.elements for prop in el.properties):
+        return
+    with open(path, "rb") as handle:
+        head = handle.read(1 << 16)
+    end = head.find(b"end_header")
+    if end < 0 or head.find(b"\n", end) < 0:
+        return
+    expected = head.find(b"\n", end) + 1 + sum(el.count * np.dtype(el.dtype(ply.byte_order)).itemsize
+                                                for el in ply.elements)
+    size = path.stat().st_size
+    if size > expected:
+        counts = ", ".join(f"{el.count} {el.name}" for el in ply.elements)
+        raise InputError(
+            f"{path.name}: {size - expected} bytes follow the {counts} rows its header declares: the header's "
+            "count is wrong, or files were joined",
+            hint="export the file again (the points beyond the declared count would be lost)",
+        )
+
+
 def read_ply(path: Path) -> PlyVertices:
     """Read the vertex element of a PLY file (a mesh's faces are ignored).
 
@@ -88,6 +117,7 @@ def read_ply(path: Path) -> PlyVertices:
     from plyfile import PlyData, PlyListProperty
 
     ply = PlyData.read(str(path))
+    _check_no_trailing_data(path, ply)
     elements = {el.name: el for el in ply.elements}
     if "vertex" not in elements:
         raise InputError(

@@ -39,8 +39,23 @@ def _temp_name(target: Path) -> Path:
     """A new, unique, hidden file beside ``target`` whose name ends with ``target``'s suffix.
 
     Engines that pick their format from the extension (Open3D, pye57, OCCT) then see the right one.
+
+    Raises
+    ------
+    InputError
+        ``target`` is a folder, its folder does not exist, or it cannot be written in.
     """
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{target.suffix}", dir=target.parent)
+    from asbuilt.errors import InputError
+
+    if target.is_dir():
+        raise InputError(f"cannot write {target}: it is a folder", hint="give a file name (with its extension)")
+    if not target.parent.is_dir():
+        raise InputError(f"cannot write {target}: the folder {target.parent} does not exist",
+                         hint="create the folder first, or choose another path")
+    try:
+        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{target.suffix}", dir=target.parent)
+    except OSError as exc:
+        raise InputError(f"cannot write in {target.parent}: {exc.strerror}", hint="choose another path") from None
     os.close(fd)
     return Path(name)
 

@@ -96,8 +96,15 @@ class ProCamCalibration:
                              "(as written by `asbuilt sl calibrate`)") from None
         except (InvalidValueError, ValueError, TypeError) as exc:
             raise InputError(f"{where}: {exc}") from None
-        rms = {str(k): float(v) for k, v in dict(data.get("rms_px", {})).items()}
-        return cls(camera, projector, pose, rms, dict(data.get("info", {})))
+        rms, info = data.get("rms_px", {}), data.get("info", {})
+        if not isinstance(rms, dict) or not isinstance(info, dict):
+            raise InputError(f"{where}: 'rms_px' and 'info' must be JSON objects", hint="as written by "
+                             "`asbuilt sl calibrate`")
+        try:
+            rms = {str(k): float(v) for k, v in rms.items()}
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: 'rms_px' holds a value that is not a number") from None
+        return cls(camera, projector, pose, rms, dict(info))
 
     def check_sizes(self, camera_size: tuple[int, int], projector_size: tuple[int, int], *, where: str) -> None:
         """:class:`CalibrationError` when the capture's camera or projector size differs from the calibration's."""
