@@ -18,6 +18,7 @@ def test_help_lists_commands(capsys: pytest.CaptureFixture[str]) -> None:
     assert run(["--help"]) == 0
     out = capsys.readouterr().out
     assert "synth" in out and "demo" in out
+    assert "Exit codes" in out and "70 internal error" in " ".join(out.split())
 
 
 def test_unknown_option_is_usage_error(capsys: pytest.CaptureFixture[str]) -> None:

@@ -25,6 +25,11 @@ _open3d_import.install()  # before a command imports Open3D
 app = typer.Typer(
     name="asbuilt",
     help="Vision-based dimensional inspection and reverse engineering.",
+    epilog=("Exit codes: 0 success (an inspection's verdict pass), 1 other error (no projector window), "
+            "2 command-line usage, 3 unusable file or value, "
+            "4 reference not found, 5 photo blurred or badly exposed, 6 nothing segmented, 7 alignment failed, "
+            "8 calibration failed, 9 no usable geometry, 10 inspection verdict fail, 70 internal error (a bug: "
+            "run with -v), 130 interrupted."),
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
