@@ -40,3 +40,24 @@ def test_output_folder_that_is_a_file(tmp_path, capsys: pytest.CaptureFixture[st
     assert run(["-q", "synth", "photo", str(target)]) == InputError.exit_code
     assert "exists and is a file" in capsys.readouterr().err
     assert target.read_text() == "keep me"
+
+
+def test_sigterm_stops_a_command_like_ctrl_c_and_leaves_no_staging_folder(tmp_path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    command = [sys.executable, "-c", "import sys; from asbuilt.cli.app import main; sys.argv[0] = 'asbuilt'; main()",
+               "-q", "synth", "views", str(tmp_path / "out")]
+    with subprocess.Popen(command, stderr=subprocess.PIPE) as process:
+        deadline = time.monotonic() + 60.0
+        # stopped once the first photo is in the staging folder: the engines are imported by then (a signal
+        # while a C extension initialises can abort the interpreter before any clean-up)
+        while not list(tmp_path.glob(".out.partial-*/*")) and time.monotonic() < deadline and process.poll() is None:
+            time.sleep(0.05)
+        assert process.poll() is None, "the command ended before it could be stopped"
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err.decode()[-3000:]
+    assert list(tmp_path.iterdir()) == []

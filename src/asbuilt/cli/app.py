@@ -5,6 +5,7 @@ Exit codes are documented in :mod:`asbuilt.errors` and the README.
 
 from __future__ import annotations
 
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -115,5 +116,7 @@ def run(argv: Sequence[str] | None = None) -> int:
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point. SIGTERM (``kill``, a job scheduler) stops a command as Ctrl-C does:
+    its staging folder is removed and it exits with 130."""
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     sys.exit(run())
