@@ -141,9 +141,14 @@ def _evaluate(scan: Any, found_cad_from_scan: np.ndarray, deviation: np.ndarray,
         motion, *_ = np.linalg.lstsq(J, difference, rcond=None)
         rigid_p99 = float(np.percentile(np.abs(difference - J @ motion), 99))
     kept = np.isfinite(deviation)
+    # the reported minimum and maximum (and so the verdict) against the part's true ones: a few stray
+    # points kept near the surface move them while the p99 above does not see them
+    truth = scan.true_deviation_mm[part & np.isfinite(scan.true_deviation_mm)]
+    range_error = float(max(abs(deviation[kept].max() - truth.max()), abs(deviation[kept].min() - truth.min()))) \
+        if kept.any() and truth.size else float("inf")
     return {"pose_error_mm": pose_error, "rotation_error_deg": angle, "dev_error_p99_mm": p99,
             "dev_error_p99_after_rigid_mm": rigid_p99, "success": bool(rigid_p99 <= bound),
-            "part_kept_pct": 100.0 * float(kept[part].mean()),
+            "range_error_mm": range_error, "part_kept_pct": 100.0 * float(kept[part].mean()),
             "clutter_excluded_pct": 100.0 * float((~kept[~part]).mean())}
 
 
@@ -246,7 +251,8 @@ def _trials() -> list[dict[str, Any]]:
                        **{f"asbuilt_{k}": v for k, v in ours.items()}, **{f"open3d_{k}": v for k, v in base.items()}}
                 rows.append(row)
                 p99_ours = ours.get("dev_error_p99_after_rigid_mm", float("nan"))
-                print(f"  {name} seed {seed}: asbuilt p99 {p99_ours:.4f} mm "
+                print(f"  {name} seed {seed}: asbuilt p99 {p99_ours:.4f} mm, min/max off by "
+                      f"{ours.get('range_error_mm', float('nan')):.3f} mm "
                       f"({'ok' if ours['success'] else 'FAIL'}, bound {bound:.3f}), open3d p99 "
                       f"{base.get('dev_error_p99_after_rigid_mm', float('nan')):.4f} mm, {ours['seconds']:.1f} s vs "
                       f"{base['seconds']:.1f} s", flush=True)
@@ -274,6 +280,8 @@ def _trial_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
                 [r[f"{who}_dev_error_p99_after_rigid_mm"] / r["noise_mm"] for r in noisy
                  if f"{who}_dev_error_p99_after_rigid_mm" in r]
             ) if noisy else None,
+            "range_error_median_mm": med(f"{who}_range_error_mm", rows),
+            "range_error_worst_mm": max((r.get(f"{who}_range_error_mm", math.inf) for r in rows), default=None),
             "part_kept_pct_min": min((r.get(f"{who}_part_kept_pct", 0.0) for r in rows), default=None),
             "clutter_excluded_pct_min": min((r.get(f"{who}_clutter_excluded_pct", 0.0) for r in rows), default=None),
             "seconds_median": med(f"{who}_seconds", rows),
@@ -410,7 +418,8 @@ def main(parts: list[str] | None = None) -> None:
         summary["trials"] = _trial_summary(results["trials"])
         columns = ["part", "seed", "noise_mm", "outliers", "global_defect", "asbuilt_dev_error_p99_mm",
                    "asbuilt_dev_error_p99_after_rigid_mm", "asbuilt_pose_error_mm",
-                   "asbuilt_success", "asbuilt_seconds", "open3d_dev_error_p99_mm", "open3d_success", "open3d_seconds"]
+                   "asbuilt_range_error_mm", "asbuilt_success", "asbuilt_seconds", "open3d_dev_error_p99_mm",
+                   "open3d_range_error_mm", "open3d_success", "open3d_seconds"]
         print_table("trials", results["trials"], columns)
         print(json.dumps(summary["trials"], indent=1))
     if "speed" in chosen:

@@ -213,6 +213,24 @@ def test_rigid_motion_moves_feet_and_keeps_distances(box_mesh, rng: np.random.Ge
     assert np.all(foot_error <= np.sqrt(2.0 * base.distance_mm[out] * atol) + atol)
 
 
+def test_an_inside_out_closed_mesh_is_turned_around_with_a_warning(box_mesh, box_sdf,
+                                                                    rng: np.random.Generator) -> None:
+    from asbuilt.errors import AsbuiltWarning
+
+    mesh = box_mesh(HALF)
+    inside_out = Mesh(mesh.vertices_mm, mesh.faces[:, ::-1])
+    points = _shell_points(rng)
+    with pytest.warns(AsbuiltWarning, match="inside out"):
+        surface = NominalSurface(inside_out)
+    np.testing.assert_allclose(signed_distances(points, surface).distance_mm, box_sdf(points, HALF),
+                               rtol=0.0, atol=ATOL)
+    np.testing.assert_array_equal(surface.mesh.faces, mesh.faces)
+    # an open mesh has no volume to tell in from out: taken as it is, whichever way it faces
+    open_mesh = box_mesh(HALF, drop_top=True)
+    flipped_open = Mesh(open_mesh.vertices_mm, open_mesh.faces[:, ::-1])
+    np.testing.assert_array_equal(NominalSurface(flipped_open).mesh.faces, flipped_open.faces)
+
+
 def test_triangle_soup_is_welded(box_mesh, box_sdf, rng: np.random.Generator) -> None:
     # an STL-like soup (no shared vertices) has the same edges and corners once welded: same answers
     mesh = box_mesh(HALF, drop_top=True)

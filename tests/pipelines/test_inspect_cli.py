@@ -120,6 +120,7 @@ def test_pass_with_wide_tolerance(inspected: tuple[Path, Path, Path, Rigid3, int
         ("metres", InputError.exit_code, "--units"),
         ("corrupt", InputError.exit_code, "scan.ply"),
         ("far_away", RegistrationError.exit_code, "overlap"),
+        ("one_place", InputError.exit_code, "one place"),
     ],
 )
 def test_bad_inputs(inspected: tuple[Path, Path, Path, Rigid3, int], tmp_path: Path, make: str, code: int,
@@ -138,6 +139,8 @@ def test_bad_inputs(inspected: tuple[Path, Path, Path, Rigid3, int], tmp_path: P
         shutil.copy(scan, bad)
         with open(bad, "r+b") as handle:
             handle.truncate(os.path.getsize(bad) // 2)
+    elif make == "one_place":  # 500 copies of one point: no size to compare with the CAD's
+        write_point_cloud(bad, PointCloud(np.repeat(points[:1], 500, axis=0)))
     else:
         cube = np.random.default_rng(1).uniform(0, 20, (5000, 3))
         write_point_cloud(bad, PointCloud(np.vstack([cube + [500, 0, 0], cube * [5, 0.01, 5] + [0, 300, 0]])))
@@ -146,6 +149,21 @@ def test_bad_inputs(inspected: tuple[Path, Path, Path, Rigid3, int], tmp_path: P
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_an_out_folder_holding_other_files_is_refused_and_kept(inspected: tuple[Path, Path, Path, Rigid3, int],
+                                                               tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    scan, step, _, _, _ = inspected
+    folder = tmp_path / "work"
+    folder.mkdir()
+    shutil.copy(scan, folder / "scan.ply")
+    (folder / "notes.txt").write_text("the user's")
+    assert run(["-q", "inspect", str(folder / "scan.ply"), "--cad", str(step), "--out", str(folder)]) \
+        == InputError.exit_code
+    assert "no asbuilt run wrote" in capsys.readouterr().err
+    assert sorted(p.name for p in folder.iterdir()) == ["notes.txt", "scan.ply"]
+    assert run(["-q", "inspect", str(scan), "--cad", str(step), "--seed", "-1", "--out", str(tmp_path / "r")]) == 2
 
 
 def test_inspect_runs_blas_on_one_thread(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:

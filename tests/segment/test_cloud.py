@@ -138,6 +138,66 @@ def test_stray_points_near_a_surface_are_flagged_but_a_smooth_bump_is_not(rng: n
     assert not nothing.any()
 
 
+def test_strays_beside_an_edge_are_flagged_by_their_deviation_but_a_step_of_deviation_is_not(
+        rng: np.random.Generator) -> None:
+    from asbuilt.segment import stray_point_mask
+
+    n = 20000
+    # a top face (z = 0, x < 0) and a side face (x = 0, z < 0) meet at an edge along y; the top face's
+    # half y > 0 stands 0.2 mm proud as a whole: a sharp step of deviation with no stray in it
+    top = np.column_stack([rng.uniform(-10.0, 0.0, n), rng.uniform(-10.0, 10.0, n), np.zeros(n)])
+    side = np.column_stack([np.zeros(n), rng.uniform(-10.0, 10.0, n), rng.uniform(-10.0, 0.0, n)])
+    top_deviation = np.where(top[:, 1] > 0.0, 0.2, 0.0) + rng.normal(0.0, 0.005, n)
+    side_deviation = rng.normal(0.0, 0.005, n)
+    top[:, 2] += top_deviation
+    side[:, 0] += side_deviation
+    # strays 0.3 mm inside both faces, 1 mm apart along the edge: their neighbours lie on both faces
+    strays = np.column_stack([np.full(8, -0.3), np.linspace(-9.0, -1.0, 8), np.full(8, -0.3)])
+    points = np.vstack([top, side, strays])
+    deviation = np.concatenate([top_deviation, side_deviation, np.full(8, -0.3)])
+    everything = np.ones(len(points), dtype=bool)
+    by_shape = stray_point_mask(points, everything)
+    flagged = stray_point_mask(points, everything, deviation_mm=deviation)
+    assert by_shape[-8:].mean() <= 0.5  # no plane fits two faces: the geometric test misses them
+    assert flagged[-8:].all()
+    # every point tested: the deviation test adds none of the faces', at the step or anywhere else
+    np.testing.assert_array_equal(flagged[:-8], by_shape[:-8])
+
+
+def test_a_sparse_side_face_whose_deviation_steps_at_the_edge_keeps_its_points_given_the_normals(
+        rng: np.random.Generator) -> None:
+    from asbuilt.segment import stray_point_mask
+
+    n, m = 20000, 400
+    # a dense top face at 0 and a side face seen 50x more sparsely, shrunk to -0.12 mm: near the edge its
+    # points have top points for most of their neighbours
+    top = np.column_stack([rng.uniform(-10.0, 0.0, n), rng.uniform(-10.0, 10.0, n), rng.normal(0.0, 0.005, n)])
+    side_deviation = -0.12 + rng.normal(0.0, 0.005, m)
+    side = np.column_stack([side_deviation, rng.uniform(-10.0, 10.0, m), rng.uniform(-10.0, 0.0, m)])
+    strays = np.column_stack([np.full(8, -0.3), np.linspace(-9.0, -1.0, 8), np.full(8, -0.3)])
+    points = np.vstack([top, side, strays])
+    deviation = np.concatenate([top[:, 2], side_deviation, np.full(8, -0.3)])
+    normal = np.repeat([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], [n, m, 8], axis=0)
+    unusual = np.abs(deviation) > 0.05  # as the pipeline picks them: the side face and the strays
+    by_shape = stray_point_mask(points, unusual)
+    blind = stray_point_mask(points, unusual, deviation_mm=deviation)
+    seeing = stray_point_mask(points, unusual, deviation_mm=deviation, surface_normal=normal)
+    assert (blind & ~by_shape)[n:n + m].sum() >= 12  # compared with the top's points, the side's edge reads as strays
+    assert (seeing & ~by_shape)[n:n + m].sum() <= 8  # on their own face (points with no two of it near still go)
+    assert seeing[-8:].all() and not (seeing & ~by_shape)[:n].any()
+
+
+def test_the_peak_of_a_small_sharp_bump_stands_apart_from_no_neighbour(rng: np.random.Generator) -> None:
+    from asbuilt.segment import stray_point_mask
+
+    xy = rng.uniform(-20.0, 20.0, (40000, 2))
+    height = 0.1 * np.exp(-((np.linalg.norm(xy, axis=1) / 0.5) ** 2))  # noiseless, 0.5 mm wide, 0.2 mm spacing
+    points = np.column_stack([xy, height])
+    everything = np.ones(len(points), dtype=bool)
+    np.testing.assert_array_equal(stray_point_mask(points, everything, deviation_mm=height),
+                                  stray_point_mask(points, everything))
+
+
 def test_voxel_groups_count_the_neighbourhood() -> None:
     from asbuilt.segment import VoxelGroups
 

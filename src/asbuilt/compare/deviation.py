@@ -127,6 +127,12 @@ class NominalSurface:
     ------
     InputError
         A mesh without triangles or of zero area.
+
+    Notes
+    -----
+    A closed mesh whose triangles all face inwards (negative volume: a nominal exported inside out)
+    would flip the sign of every deviation; it is turned around, with a warning, and ``mesh`` and
+    ``surface`` are then the turned mesh.
     """
 
     def __init__(self, surface: Mesh | CadPart, *, exact: bool = True) -> None:
@@ -137,10 +143,13 @@ class NominalSurface:
             raise InvalidValueError(
                 f"signed_distances: surface must be a Mesh or a CadPart, got {type(surface).__name__}"
             )
+        self.is_cad = not isinstance(surface, Mesh)
+        self.query: MeshQuery = MeshQuery(mesh)
+        if not self.is_cad:
+            mesh, self.query = _facing_outwards(mesh, self.query)
+            surface = mesh
         self.surface = surface
         self.mesh = mesh
-        self.query: MeshQuery = MeshQuery(mesh)
-        self.is_cad = not isinstance(surface, Mesh)
         self.face_ids: np.ndarray | None = None
         self.exact_faces: ExactFaces | None = None
         if self.is_cad:
@@ -161,6 +170,31 @@ class NominalSurface:
     def face_kinds(self) -> list[str] | None:
         """Surface kind of every B-rep face (``"plane"``, ``"cylinder"``, ...), None for a mesh or mesh-only."""
         return None if self.exact_faces is None else list(self.exact_faces.kinds)
+
+
+def _facing_outwards(mesh: Mesh, query: MeshQuery) -> tuple[Mesh, MeshQuery]:
+    """``mesh`` and its ``query``, or, when the mesh is closed (every welded edge between two triangles)
+    and encloses a negative volume, the mesh with every triangle turned around and its query (warned).
+
+    The sign of a deviation is that of the triangles' orientation (their pseudo-normals point out of
+    the material). An open mesh has no volume to tell in from out, and is taken as it is.
+    """
+    import warnings
+
+    from asbuilt.compare._closest import MeshQuery
+    from asbuilt.errors import AsbuiltWarning
+
+    if query.edge_face_count.size == 0 or not np.all(query.edge_face_count == 2):
+        return mesh, query
+    corners = query.vertices_c[query.tri]
+    volume = float(np.einsum("ij,ij->", corners[:, 0], np.cross(corners[:, 1], corners[:, 2]))) / 6.0
+    if volume >= 0.0:
+        return mesh, query
+    warnings.warn(f"the nominal mesh is inside out (its triangles face into the material, volume {volume:.6g} "
+                  "mm³): they were turned around, so that positive deviations are excess material",
+                  AsbuiltWarning, stacklevel=3)
+    turned = Mesh(mesh.vertices_mm, mesh.faces[:, ::-1])
+    return turned, MeshQuery(turned)
 
 
 def _points_array(points_mm: npt.ArrayLike | PointCloud) -> np.ndarray:

@@ -82,16 +82,16 @@ def _read_scan(path: Path, units: str) -> PointCloud:
     return read_point_cloud(path, units=units)
 
 
-def _read_cad(path: Path, units: str | None, chordal_tolerance_mm: float) -> tuple[Any, Mesh]:
+def _read_cad(path: Path, units: str | None, chordal_tolerance_mm: float) -> Any:
+    """The nominal: a :class:`~asbuilt.cad.CadPart` (STEP/IGES) or a :class:`Mesh`."""
     from asbuilt.io import read_cad, read_mesh
 
     if path.suffix.lower() in CAD_EXACT_FORMATS:
-        part = read_cad(path, units=units, chordal_tolerance_mm=chordal_tolerance_mm)
-        return part, part.mesh
+        return read_cad(path, units=units, chordal_tolerance_mm=chordal_tolerance_mm)
     mesh = read_mesh(path, units=units)
     if len(mesh.faces) == 0:
         raise InputError(f"{path.name}: the CAD mesh has no triangles", hint="give the nominal as STEP or a mesh")
-    return mesh, mesh
+    return mesh
 
 
 def _core_free() -> bool:
@@ -162,6 +162,9 @@ def _check_relative_size(scan: PointCloud, cad: Mesh, scan_name: str, cad_name: 
     """
     low, high = scan.bounds_mm()
     scan_size = float(np.linalg.norm(high - low))
+    if scan_size == 0.0:
+        raise InputError(f"{scan_name}: all its finite points lie at one place ({np.round(low, 3).tolist()} mm): "
+                         "it holds no surface to inspect", hint="check the scanner export")
     low, high = cad.bounds_mm()
     cad_size = float(np.linalg.norm(high - low))
     ratio = scan_size / max(cad_size, 1e-12)
@@ -275,12 +278,12 @@ def inspect_scan(
                              hint="check the scanner export")
         with warnings_module.catch_warnings(record=True) as caught_cad:
             warnings_module.simplefilter("always", AsbuiltWarning)
-            nominal, cad_mesh = _read_cad(cad_path, cad_units, chordal_tolerance_mm)
+            surface = NominalSurface(_read_cad(cad_path, cad_units, chordal_tolerance_mm), exact=exact)
+        cad_mesh = surface.mesh  # the tessellation of a STEP; a mesh nominal, turned around if it was inside out
         warnings = [str(w.message) for w in [*caught, *caught_cad] if issubclass(w.category, AsbuiltWarning)]
         size_warning = _check_relative_size(scan, cad_mesh, scan_path.name, cad_path.name)
         if size_warning:
             warnings.append(size_warning)
-        surface = NominalSurface(nominal, exact=exact)
         t = step("reading", t)
         # A large scan is aligned on what the clean-up of a random subset keeps (the alignment uses 20k
         # points at most) while the full clean-up, which decides the points the deviations cover, runs in
@@ -327,13 +330,17 @@ def inspect_scan(
         deviation = signed_distances(query, surface)
         stray_test = preparing.result()
     # stray points near the surface pass the density test of the clean-up; among the points with
-    # unusual deviations (beyond 4 robust sigmas), those that lie off their neighbours' surface go
+    # unusual deviations (beyond 4 robust sigmas), those that lie off their neighbours' surface or whose
+    # deviation stands apart from their neighbours' go
     distance = np.asarray(deviation.distance_mm)
     centre = float(np.nanmedian(distance))
     spread = 1.4826 * float(np.nanmedian(np.abs(distance - centre)))
     with np.errstate(invalid="ignore"):
         unusual = np.abs(distance - centre) > 4.0 * spread
-    strays = stray_test.mask(unusual)
+    normal = np.full((len(distance), 3), np.nan)
+    measured = deviation.triangle_id >= 0
+    normal[measured] = surface.query.face_normals[deviation.triangle_id[measured]]
+    strays = stray_test.mask(unusual, deviation_mm=distance, surface_normal=normal)
     if strays.any():
         keep = keep & ~strays
         deviation = deviation.excluding(strays)

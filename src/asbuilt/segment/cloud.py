@@ -490,6 +490,12 @@ class VoxelGroups:
         return np.where(self.group >= 0, voxel_mask[np.maximum(self.group, 0)], False)
 
 
+#: nearest points looked up beyond a stray candidate's neighbours, to replace flagged ones in later passes
+CLUMP_EXTRA = 4
+#: neighbours whose nominal surface normal lies within this of a stray candidate's are on its surface (degrees)
+SAME_SURFACE_DEG = 30.0
+
+
 class StrayTest:
     """The scan points prepared for :func:`stray_point_mask` (a KD-tree of the finite rows).
 
@@ -523,37 +529,139 @@ class StrayTest:
         self.tree = cKDTree(self.points[self.pool], balanced_tree=False, compact_nodes=False) \
             if self.pool.size else None
 
-    def mask(self, candidates: npt.ArrayLike, *, neighbours: int = 12, ratio: float = 8.0) -> np.ndarray:
-        """(N,) bool: the ``candidates`` ((N,) bool) that lie off their neighbours' surface; see
-        :func:`stray_point_mask`."""
+    def mask(self, candidates: npt.ArrayLike, *, neighbours: int = 12, ratio: float = 8.0,
+             deviation_mm: npt.ArrayLike | None = None, surface_normal: npt.ArrayLike | None = None,
+             passes: int = 4) -> np.ndarray:
+        """(N,) bool: the ``candidates`` ((N,) bool) that lie off their neighbours' surface, or (with
+        ``deviation_mm`` (N,)) whose deviation stands apart from that of their neighbours (those whose
+        nominal surface faces the same way, given ``surface_normal`` (N, 3)); see :func:`stray_point_mask`.
+
+        Strays in a clump hold each other up: the one nearest the surface has the others among its
+        neighbours, farther out than itself (benchmark scans with 30 % stray points kept clumps of 3-4
+        strays 1-2 mm off a face). So, given the deviations, their test runs in up to ``passes`` passes:
+        each tests again, on its nearest neighbours not flagged so far, the candidates a newly flagged
+        point was near. The geometric test runs once: run again around the points it had flagged, it
+        flagged their neighbours in turn (a noiseless benchmark scan of a slotted bar: 20 -> 32 of its
+        30 000 points).
+        """
         points, pool = self.points, self.pool
         test = np.flatnonzero(np.asarray(candidates, dtype=bool) & self.valid)
         stray = np.zeros(len(points), dtype=bool)
         if test.size == 0 or pool.size <= neighbours + 1 or self.tree is None:
             return stray
-        _, index = self.tree.query(points[test], k=neighbours + 1)
-        around = points[pool[index[:, 1:]]]  # (M, k, 3): the nearest other points (the first is the point itself)
-        weight = np.ones(around.shape[:2])
-        for _ in range(2):  # fit, then refit without the neighbours far off the first plane (other strays)
-            total = weight.sum(axis=1)
-            centre = np.einsum("mk,mki->mi", weight, around) / total[:, None]
-            offsets = around - centre[:, None, :]
-            cov = np.einsum("mk,mki,mkj->mij", weight, offsets, offsets) / total[:, None, None]
-            evals, evecs = np.linalg.eigh(cov)
-            normal = evecs[:, :, 0]
-            residual = np.abs(np.einsum("mki,mi->mk", offsets, normal))
-            weight = (residual <= 3.0 * np.median(residual, axis=1, keepdims=True) + 1e-12).astype(np.float64)
-        # the neighbours' spread about the refitted plane: the larger of their RMS (kept ones) and of a
-        # robust scale over all of them, so that trimming a curved patch does not shrink it
-        rms = np.sqrt(np.maximum(evals[:, 0], 0.0))
-        spread = np.maximum(rms, 1.4826 * np.median(residual, axis=1))
-        distance = np.abs(np.einsum("mi,mi->m", points[test] - centre, normal))
-        stray[test] = distance > ratio * np.maximum(spread, 1e-9)
+        deviation = None if deviation_mm is None else np.asarray(deviation_mm, dtype=np.float64)
+        normal = None if surface_normal is None else np.asarray(surface_normal, dtype=np.float64)
+        noise = 0.0
+        if deviation is not None and np.isfinite(deviation).any():
+            noise = 1.4826 * float(np.nanmedian(np.abs(deviation - np.nanmedian(deviation))))
+        # a few more than the neighbours, to have as many left once the flagged ones are passed over
+        _, index = self.tree.query(points[test], k=min(neighbours + 1 + CLUMP_EXTRA, pool.size))
+        own = np.searchsorted(pool, test)  # each candidate's place in the tree
+        flagged = np.zeros(pool.size, dtype=bool)
+        rows = np.arange(test.size)
+        for done in range(passes):
+            # the nearest neighbours not flagged (flagged ones only where too few are left), not itself
+            passed_over = flagged[index[rows]] | (index[rows] == own[rows, None])
+            order = np.argsort(passed_over, axis=1, kind="stable")[:, :neighbours]
+            around = pool[np.take_along_axis(index[rows], order, axis=1)]  # (R, neighbours) rows of points
+            found = _off_surface(points, test, around, ratio) if done == 0 else np.zeros(rows.size, dtype=bool)
+            if deviation is not None:
+                found |= _deviation_apart(deviation, test[rows], around, ratio, noise, normal)
+            newly = np.zeros(pool.size, dtype=bool)
+            newly[own[rows[found]]] = True
+            flagged |= newly
+            rows = np.flatnonzero(newly[index].any(axis=1) & ~flagged[own])
+            if deviation is None or rows.size == 0:
+                break
+        stray[pool[flagged]] = True
         return stray
 
 
+def _off_surface(points: np.ndarray, test: np.ndarray, around: np.ndarray, ratio: float) -> np.ndarray:
+    """(M,) bool: rows ``test`` (M,) of ``points`` farther from the plane of their neighbours (rows ``around``
+    (M, k)) than ``ratio`` times the neighbours' spread about it (see :func:`stray_point_mask`)."""
+    near = points[around]  # (M, k, 3)
+    weight = np.ones(near.shape[:2])
+    for _ in range(2):  # fit, then refit without the neighbours far off the first plane (other strays)
+        total = weight.sum(axis=1)
+        centre = np.einsum("mk,mki->mi", weight, near) / total[:, None]
+        offsets = near - centre[:, None, :]
+        cov = np.einsum("mk,mki,mkj->mij", weight, offsets, offsets) / total[:, None, None]
+        evals, evecs = np.linalg.eigh(cov)
+        normal = evecs[:, :, 0]
+        residual = np.abs(np.einsum("mki,mi->mk", offsets, normal))
+        weight = (residual <= 3.0 * np.median(residual, axis=1, keepdims=True) + 1e-12).astype(np.float64)
+    # the neighbours' spread about the refitted plane: the larger of their RMS (kept ones) and of a
+    # robust scale over all of them, so that trimming a curved patch does not shrink it
+    rms = np.sqrt(np.maximum(evals[:, 0], 0.0))
+    spread = np.maximum(rms, 1.4826 * np.median(residual, axis=1))
+    distance = np.abs(np.einsum("mi,mi->m", points[test] - centre, normal))
+    return np.asarray(distance > ratio * np.maximum(spread, 1e-9))
+
+
+def _deviation_apart(deviation_mm: np.ndarray, test: np.ndarray, around: np.ndarray, ratio: float,
+                     floor_mm: float, surface_normal: np.ndarray | None = None, company: int = 2) -> np.ndarray:
+    """(M,) bool: rows ``test`` (M,) whose deviation lies beyond all but ``company`` of their neighbours'
+    (rows ``around`` (M, k)) by more than ``ratio`` times the neighbours' robust spread (1.4826 MAD), or
+    ``floor_mm`` where that is larger (the scan's: 12 neighbours' spread can come out at a third of the
+    noise by chance, and a noise point 4 sigmas out would go).
+
+    A stray point beside a sharp edge has neighbours on two faces, whose plane fits none of them, so the
+    geometric test cannot flag it; but the deviation is continuous across an edge, and the neighbours'
+    agree where the stray's does not (the demo part: stray points 0.2-0.64 mm off the rims of its top face
+    and bores set the minimum and failed two faces without a defect). Beyond all but two neighbours, so
+    that three strays side by side (seen 0.5 mm over a face in a benchmark scan with 30 % stray points)
+    do not hold each other up, while a point at the border of a sharp step of deviation (a face offset
+    as a whole) has more neighbours of its own side and stays. A smooth defect's extreme lies beyond its
+    neighbours only by its curvature over their distance, which their own spread exceeds.
+
+    The deviation steps where two faces meet if one is shrunk or shifted apart from the other, and
+    the points of a sparsely seen side face beside a dense top face have few neighbours on their own
+    face (benchmark plate with shrinkage: side points at -0.12 mm among top points at 0 went as
+    strays). Given ``surface_normal`` (N, 3), the unit normals of the nominal where the deviations were
+    measured, a candidate with ``company + 3`` neighbours on its own surface (normals within
+    ``SAME_SURFACE_DEG``) is judged against those alone, and one with fewer is kept where two of them
+    agree with it (within ``ratio`` times ``floor_mm``). One agreeing is not enough: two strays side
+    by side would keep each other (a benchmark plate: two strays 1.3 mm off set its maximum); so an
+    edge point of a face seen 50x more sparsely than its neighbour, with no two of its own near, still
+    goes (2 % of such a face in a test, 4 % without the normals).
+    """
+    own = deviation_mm[test]
+    near = deviation_mm[around]
+    result = _beyond_company(own, near, ratio, floor_mm, company)
+    if surface_normal is None:
+        return result
+    facing = np.einsum("mki,mi->mk", surface_normal[around], surface_normal[test])
+    with np.errstate(invalid="ignore"):  # NaN normals (no deviation) face nowhere
+        own_surface = np.where(facing >= math.cos(math.radians(SAME_SURFACE_DEG)), near, np.nan)
+        agreeing = (np.abs(own_surface - own[:, None]) <= ratio * max(floor_mm, 1e-6)).sum(axis=1)
+    enough = np.isfinite(own_surface).sum(axis=1) >= company + 3
+    result[enough] = _beyond_company(own[enough], own_surface[enough], ratio, floor_mm, company)
+    result[~enough & (agreeing >= 2)] = False
+    return result
+
+
+def _beyond_company(own: np.ndarray, near: np.ndarray, ratio: float, floor_mm: float, company: int) -> np.ndarray:
+    """(M,) bool: ``own`` (M,) beyond all but ``company`` of the finite ``near`` (M, k) by more than ``ratio``
+    times their robust spread or ``floor_mm`` (False for rows with fewer than ``company + 3`` of them)."""
+    count = np.isfinite(near).sum(axis=1)
+    result = np.zeros(len(own), dtype=bool)
+    rows = np.flatnonzero(np.isfinite(own) & (count >= company + 3))
+    if rows.size == 0:
+        return result
+    own, near, count = own[rows], near[rows], count[rows]
+    level = np.nanmedian(near, axis=1)
+    scale = np.maximum(1.4826 * np.nanmedian(np.abs(near - level[:, None]), axis=1), floor_mm)
+    ordered = np.sort(near, axis=1)  # NaN sort last
+    low = ordered[:, company]
+    high = ordered[np.arange(rows.size), count - 1 - company]
+    result[rows] = np.maximum(own - high, low - own) > ratio * np.maximum(scale, 1e-6)
+    return result
+
+
 def stray_point_mask(
-    points_mm: npt.ArrayLike, candidates: npt.ArrayLike, *, neighbours: int = 12, ratio: float = 8.0
+    points_mm: npt.ArrayLike, candidates: npt.ArrayLike, *, neighbours: int = 12, ratio: float = 8.0,
+    deviation_mm: npt.ArrayLike | None = None, surface_normal: npt.ArrayLike | None = None,
 ) -> np.ndarray:
     """(N,) bool: the ``candidates`` that lie off the surface their neighbours form (stray points).
 
@@ -562,7 +670,10 @@ def stray_point_mask(
     by side do not hold each other up); the candidate is stray when its distance to that plane
     exceeds ``ratio`` times the neighbours' spread about it. Points on a smooth surface (a defect's too) lie on their
     neighbours' plane to within that spread; points floating near a surface do not. Where the
-    neighbourhood is not flat (an edge, a corner) the spread is large and nothing is flagged.
+    neighbourhood is not flat (an edge, a corner) the spread is large and nothing is flagged there;
+    given the points' signed deviations ``deviation_mm`` (N,), a candidate whose deviation lies beyond
+    all but two of those neighbours' by more than ``ratio`` times their robust spread is stray too
+    (:func:`_deviation_apart`): that test sees the strays beside edges.
 
     Written by hand: the engines' outlier filters (statistical, radius) test density only, and a stray
     point close to a dense surface has a dense neighbourhood. :class:`StrayTest` prepares the points
@@ -573,11 +684,17 @@ def stray_point_mask(
     points_mm : (N, 3) float64
     candidates : (N,) bool
         Points to test (e.g. those with unusually large deviations); the others are never flagged.
+    deviation_mm : (N,) float64, optional
+        Signed deviations of the points (mm; NaN where none).
+    surface_normal : (N, 3) float64, optional
+        Unit normal of the nominal surface where each deviation was measured (NaN where none): the
+        deviations are compared among neighbours on the same surface only.
     """
     points, valid = _finite_rows(points_mm)
     if not (np.asarray(candidates, dtype=bool) & valid).any():
         return np.zeros(len(points), dtype=bool)  # no tree needed
-    return StrayTest(points).mask(candidates, neighbours=neighbours, ratio=ratio)
+    return StrayTest(points).mask(candidates, neighbours=neighbours, ratio=ratio, deviation_mm=deviation_mm,
+                                  surface_normal=surface_normal)
 
 
 def neighbourhood_scale_mm(points_mm: np.ndarray, *, neighbour: int = 8, sample: int = 2000, rng: int = 0) -> float:
