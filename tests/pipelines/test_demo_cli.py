@@ -33,6 +33,16 @@ def test_demo_finds_its_known_defects(tmp_path: Path, capsys: pytest.CaptureFixt
         assert (out / name).is_file(), name
     page = (out / "index.html").read_text()
     assert "report.html" in page and "dent" in page
+    report = json.loads((out / "inspection.json").read_text())
+    # the inputs are named where they are, not in the staging folder the demo ran in
+    assert report["provenance"]["inputs"]["scan"]["path"] == str((out / "inputs" / "scan.ply").resolve())
+    assert report["provenance"]["inputs"]["cad"]["path"] == str((out / "inputs" / "part.step").resolve())
+    # the extremes are the defects' (stray points kept beside the rims of the top face and the bores
+    # once read -0.64 mm and failed the bores)
+    true = sorted(d["true_mm"] for d in result["defects"])
+    assert abs(report["deviation"]["min_mm"] - true[0]) < 4 * DEMO_NOISE_MM
+    assert abs(report["deviation"]["max_mm"] - true[-1]) < 4 * DEMO_NOISE_MM
+    assert sum(face["verdict"] == "fail" for face in report["faces"]) == len(result["defects"])
     if CHECK_OUTPUTS.exists():
         check = subprocess.run([sys.executable, str(CHECK_OUTPUTS), str(out), "--input", str(out / "inputs/scan.ply")],
                                capture_output=True, text=True)

@@ -14,7 +14,7 @@ def demo_command(
     out: Annotated[Path, typer.Option("--out", help="Folder for the demo (replaced on success).")] = Path(
         "asbuilt-demo"
     ),
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the scan and the rendered scene.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the scan and the rendered scene.")] = 0,
     json_output: Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")] = False,
 ) -> None:
     """Make a STEP part, scan it synthetically with known defects, inspect it against its CAD, write the report."""
@@ -23,7 +23,7 @@ def demo_command(
 
     _console.set_json_mode(json_output)
     with _console.progress("scanning and inspecting the demo part") as progress, staged_output_dir(out) as staging:
-        result = run_demo(staging, seed=seed, progress=progress)
+        result = run_demo(staging, seed=seed, progress=progress, final_dir=Path(out).resolve())
     folder = Path(out).resolve()
     if json_output:
         _console.emit_json({

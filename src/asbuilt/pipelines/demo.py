@@ -17,15 +17,18 @@ from __future__ import annotations
 import datetime as dt
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from asbuilt import __version__
 from asbuilt.frames import Rigid3
 from asbuilt.geometry.camera import CameraIntrinsics
+
+if TYPE_CHECKING:
+    from asbuilt.pipelines.inspect import Inspection
 
 __all__ = ["DemoResult", "run_demo"]
 
@@ -221,12 +224,30 @@ def _peak_near(points_mm: np.ndarray, values: np.ndarray, centre: Any, radius_mm
     return float(values[near].max() if sign > 0 else values[near].min())
 
 
-def run_demo(outdir: Path, *, seed: int = 0, progress: Callable[[int, int], None] | None = None) -> DemoResult:
+def _inputs_named_in(inspection: Inspection, staging: Path, final: Path) -> Inspection:
+    """``inspection`` with the input files of its provenance named where they will be once the folder
+    ``staging`` they were read from has become ``final`` (a path outside ``staging`` stays as it is)."""
+    provenance = dict(inspection.report.provenance)
+    inputs = {}
+    for role, entry in provenance["inputs"].items():
+        path = Path(entry["path"])
+        if path.is_relative_to(staging.resolve()):
+            path = final / path.relative_to(staging.resolve())
+        inputs[role] = {**entry, "path": str(path)}
+    provenance["inputs"] = inputs
+    return replace(inspection, report=inspection.report.model_copy(update={"provenance": provenance}))
+
+
+def run_demo(outdir: Path, *, seed: int = 0, progress: Callable[[int, int], None] | None = None,
+             final_dir: Path | None = None) -> DemoResult:
     """Run the demo into ``outdir`` (an existing, empty folder; the CLI passes a staging folder).
 
     Parameters
     ----------
     outdir : Path
+    final_dir : Path, optional
+        Where ``outdir`` is moved when the demo is done (the CLI's ``--out``): the report names the
+        demo's input files there.
     seed : int
         Seed of the scan (scanner pose, noise, outliers) and of the renderer-check scene.
     progress : callable, optional
@@ -261,6 +282,8 @@ def run_demo(outdir: Path, *, seed: int = 0, progress: Callable[[int, int], None
     tick(1)
 
     inspection = inspect_scan(inputs / "scan.ply", step, tolerance=Tolerance.symmetric(DEMO_TOLERANCE_MM), rng=seed)
+    if final_dir is not None:
+        inspection = _inputs_named_in(inspection, outdir, final_dir)
     write_inspection(outdir, inspection)
     tick(2)
 
