@@ -61,3 +61,31 @@ def test_sigterm_stops_a_command_like_ctrl_c_and_leaves_no_staging_folder(tmp_pa
         _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err.decode()[-3000:]
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", [
+    ["inspect", "scan.ply", "--cad", "part.stl"],
+    ["measure", "photo.png", "--markers", "A4"],
+    ["reverse", "--top", "top.png", "--front", "front.png", "--reference", "circle:10"],
+    ["sl", "reconstruct", "capture", "--calibration", "calib.json"],
+    ["sl", "merge", "a", "b", "--angles", "0,90", "--axis-point", "0,0,0", "--axis-dir", "0,0,1"],
+])
+def test_a_foreign_out_folder_is_refused_before_any_input_is_read(tmp_path, command: list[str],
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    # the inputs do not exist: refused for --out first means refused before the work
+    (tmp_path / "notes.txt").write_text("the user's")
+    assert run(["-q", *command, "--out", str(tmp_path)]) == InputError.exit_code
+    assert "no asbuilt run wrote" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+@pytest.mark.parametrize("command", [
+    ["measure", "photo.png", "--markers", "A4", "--tolerance", "nan"],
+    ["measure", "photo.png", "--markers", "A4", "--thickness", "-2"],
+    ["sl", "reconstruct", "capture", "--calibration", "calib.json", "--min-contrast", "-1"],
+])
+def test_a_value_out_of_its_range_is_refused_before_any_input_is_read(tmp_path, command: list[str],
+                                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    assert run(["-q", *command, "--out", str(tmp_path / "run")]) == InputError.exit_code
+    err = capsys.readouterr().err
+    assert "no such file" not in err and ("--tolerance" in err or "--thickness" in err or "min_contrast" in err)

@@ -224,3 +224,14 @@ def test_a_large_scan_is_aligned_again_when_its_subsets_cleanup_kept_excluded_po
     assert "aligning on the full clean-up's points" in caplog.text
     pose = Rigid3.from_matrix(result.report.alignment.scan_to_cad)
     assert _displacement_mm(pose, truth, read_point_cloud(scan).points_mm) < 0.01
+
+
+@pytest.mark.parametrize("matrix", [np.eye(3).tolist(), (2.0 * np.eye(4)).tolist(), {"x": 1}])
+def test_a_bad_initial_pose_names_the_option(tmp_path: Path, matrix: object) -> None:
+    from asbuilt.cli.inspect import _read_initial
+
+    path = tmp_path / "pose.json"
+    path.write_text(json.dumps(matrix))
+    with pytest.raises(InputError, match="--initial") as info:
+        _read_initial(path)
+    assert info.value.hint is not None and "scan_to_cad" in info.value.hint

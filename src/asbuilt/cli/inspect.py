@@ -39,7 +39,13 @@ def _read_initial(path: Path | None) -> Rigid3 | None:
     matrix = data.get("cad_from_scan", data.get("scan_to_cad", data)) if isinstance(data, dict) else data
     if matrix is None:
         raise InputError(f"--initial {path}: expected a 4x4 matrix or {{\"cad_from_scan\": 4x4}}")
-    return Rigid3.from_matrix(matrix)
+    try:
+        return Rigid3.from_matrix(matrix)
+    except (InputError, TypeError, ValueError) as exc:
+        message = exc.message if isinstance(exc, InputError) else str(exc)
+        raise InputError(f"--initial {path}: not a rigid 4x4 cad_from_scan matrix ({message})",
+                         hint="give a rotation (orthonormal to 1e-6: write it with all its digits) and a "
+                              "translation in mm, as inspection.json's alignment.scan_to_cad") from None
 
 
 def inspect_command(
@@ -70,8 +76,10 @@ def inspect_command(
     from threadpoolctl import threadpool_limits
 
     from asbuilt.compare import Tolerance
-    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.io.rundir import check_output_dir, staged_output_dir
     from asbuilt.pipelines.inspect import inspect_scan, write_inspection
+
+    check_output_dir(out)  # refused before the work, not after it
 
     _console.set_json_mode(json_output)
     band = Tolerance.from_options(tolerance, upper_mm=upper, lower_mm=lower)

@@ -15,6 +15,12 @@ from asbuilt.errors import InputError
 calibrate_app = typer.Typer(help="Calibrate cameras.", no_args_is_help=True)
 
 
+def _check_positive(value: float | None, option: str) -> None:
+    """A length option, when given, is a positive finite number of mm."""
+    if value is not None and not (math.isfinite(value) and value > 0.0):
+        raise InputError(f"{option} {value}: expected a positive length in mm")
+
+
 def _parse_roi(text: str | None) -> tuple[int, int, int, int] | None:
     if text is None:
         return None
@@ -53,10 +59,13 @@ def measure_command(
     json_output: Annotated[bool, typer.Option("--json", help="Print measurement.json on stdout.")] = False,
 ) -> None:
     """Measure parts in photos: profile, holes, dimensions -> DXF, SVG, STEP, STL, macros, report."""
-    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.io.rundir import check_output_dir, staged_output_dir
     from asbuilt.pipelines.measure import measure_photos, parse_reference, write_measurement
 
     _console.set_json_mode(json_output)
+    check_output_dir(out)
+    _check_positive(thickness, "--thickness")
+    _check_positive(tolerance, "--tolerance")
     spec = parse_reference(reference, markers, board, color=reference_color)
     with _console.progress("measuring") as progress:
         model, results = measure_photos(list(images), spec, calibration=calibration, thickness_mm=thickness,
@@ -164,7 +173,7 @@ def reverse_command(
     json_output: Annotated[bool, typer.Option("--json", help="Print reverse.json on stdout.")] = False,
 ) -> None:
     """Rebuild a part from its top and front (+ side) photos: part.step, part.stl, reverse.json, report."""
-    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.io.rundir import check_output_dir, staged_output_dir
     from asbuilt.pipelines.measure import parse_reference
     from asbuilt.pipelines.reverse import MODES, reverse_views, write_reverse
 
@@ -173,6 +182,8 @@ def reverse_command(
         raise InputError(f"--mode {mode!r}: use one of {', '.join(MODES)}")
     if front is None and side is None:
         raise InputError("reverse needs --front or --side besides --top", hint="give --front (and --side)")
+    check_output_dir(out)
+    _check_positive(tolerance, "--tolerance")
     spec = parse_reference(reference, markers, board, color=reference_color)
     photos = {name: path for name, path in (("top", top), ("front", front), ("side", side)) if path is not None}
     with _console.progress("reverse engineering") as progress:

@@ -52,9 +52,11 @@ def patterns_command(
     out: Annotated[Path, typer.Option("--out", help="Folder for the PNGs and patterns.json.")] = Path("patterns"),
 ) -> None:
     """Write full-screen pattern images and their manifest (patterns.json)."""
-    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.io.rundir import check_output_dir, staged_output_dir
     from asbuilt.pipelines.sl import write_patterns
     from asbuilt.scan.structured_light.patterns import make_patterns
+
+    check_output_dir(out)  # refused before the work, not after it
 
     w, h = _parse_size(projector, "--projector")
     seq = make_patterns(kind, w, h, axes=axes, phase_steps=steps, phase_periods_px=tuple(period or (16.0,)),
@@ -84,9 +86,11 @@ def reconstruct_command(
     json_output: Annotated[bool, typer.Option("--json", help="Print reconstruction.json on stdout.")] = False,
 ) -> None:
     """Decode a capture, triangulate, filter and mesh it: cloud.ply, mesh.ply/.stl, depth.png, reconstruction.json."""
-    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.io.rundir import check_output_dir, staged_output_dir
     from asbuilt.pipelines.sl import reconstruct_folder, write_reconstruction
     from asbuilt.scan.structured_light.decode import DecodeOptions
+
+    check_output_dir(out)  # refused before the work, not after it
 
     _console.set_json_mode(json_output)
     options = DecodeOptions(min_contrast=min_contrast, min_modulation=min_modulation)
@@ -164,7 +168,7 @@ def capture_command(
     import json
 
     from asbuilt.io import atomic_write_text, read_image, write_image
-    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.io.rundir import check_output_dir, staged_output_dir
     from asbuilt.scan.structured_light.capture import (
         MANIFEST,
         OpenCVCamera,
@@ -173,6 +177,8 @@ def capture_command(
         read_manifest,
         run_capture,
     )
+
+    check_output_dir(out)  # refused before the capture, not after it
 
     seq = read_manifest(patterns)
     try:
@@ -213,8 +219,10 @@ def merge_command(
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of plane fitting and global registration.")] = 0,
 ) -> None:
     """Merge scans of several part poses into one cloud (and a Poisson mesh) in the first scan's frame."""
-    from asbuilt.io.rundir import staged_output_dir
+    from asbuilt.io.rundir import check_output_dir, staged_output_dir
     from asbuilt.pipelines.sl import merge_clouds, write_merged
+
+    check_output_dir(out)  # refused before the work, not after it
 
     def floats(text: str | None, option: str, n: int | None) -> list[float] | None:
         if text is None:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from asbuilt.errors import InputError
 
-__all__ = ["RUN_MARK", "staged_output_dir"]
+__all__ = ["RUN_MARK", "check_output_dir", "staged_output_dir"]
 
 #: the file every run folder holds: a folder with it may be replaced by a new run
 RUN_MARK = ".asbuilt-run"
@@ -31,18 +31,15 @@ def _replaceable(folder: Path) -> bool:
     return (folder / RUN_MARK).is_file() or not any(folder.iterdir())
 
 
-@contextmanager
-def staged_output_dir(outdir: str | Path) -> Iterator[Path]:
-    """Yield an empty staging folder that becomes ``outdir`` when the block ends without error.
+def check_output_dir(outdir: str | Path) -> Path:
+    """``outdir`` resolved, if a run may write it (see the module notes); a command that works before it
+    writes calls this first, so that a wrong ``--out`` is refused before the work.
 
     Raises
     ------
     InputError
-        ``outdir`` exists and is a file or a folder that holds files no asbuilt run wrote, or its
-        parent folder cannot be written.
+        ``outdir`` exists and is a file, or a folder that holds files no asbuilt run wrote.
     """
-    from asbuilt import __version__
-
     target = Path(outdir).expanduser().resolve()
     if target.exists() and not target.is_dir():
         raise InputError(f"output folder {target} exists and is a file", hint="choose another --out")
@@ -52,6 +49,21 @@ def staged_output_dir(outdir: str | Path) -> Iterator[Path]:
             "folder whole, and would delete them",
             hint="give --out a new or empty folder (or the folder of an earlier run, which is replaced)",
         )
+    return target
+
+
+@contextmanager
+def staged_output_dir(outdir: str | Path) -> Iterator[Path]:
+    """Yield an empty staging folder that becomes ``outdir`` when the block ends without error.
+
+    Raises
+    ------
+    InputError
+        ``outdir`` may not be written (:func:`check_output_dir`), or its parent folder cannot be written.
+    """
+    from asbuilt import __version__
+
+    target = check_output_dir(outdir)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))

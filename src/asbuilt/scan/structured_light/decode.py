@@ -77,6 +77,14 @@ class DecodeOptions:
     gray_block_fraction: float = 0.25
     unwrap_tolerance: float = 0.25
 
+    def __post_init__(self) -> None:
+        for name in ("min_contrast", "saturation", "min_bit_margin", "min_modulation", "gray_block_fraction",
+                     "unwrap_tolerance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise InputError(f"DecodeOptions.{name} = {value}: a fraction, from 0 to 1",
+                                 hint=f"--{name.replace('_', '-')} takes a fraction such as 0.05")
+
     def to_dict(self) -> dict[str, float]:
         return {"min_contrast": self.min_contrast, "saturation": self.saturation,
                 "min_bit_margin": self.min_bit_margin, "min_modulation": self.min_modulation,
