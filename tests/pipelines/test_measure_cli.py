@@ -123,6 +123,7 @@ def test_mat_writes_all_three_files_or_none(tmp_path: Path, capsys: pytest.Captu
     ("blurred", ImageQualityError.exit_code, "focus"),
     ("corrupt", InputError.exit_code, "photo.png"),
     ("bad_reference", InputError.exit_code, "circle:DIAMETER_MM"),
+    ("too_thick", InputError.exit_code, "above the table"),
 ])
 def test_bad_inputs(measured, tmp_path: Path, make: str, code: int, message: str,  # type: ignore[no-untyped-def]
                     capsys: pytest.CaptureFixture[str]) -> None:
@@ -141,6 +142,9 @@ def test_bad_inputs(measured, tmp_path: Path, make: str, code: int, message: str
     elif make == "corrupt":
         data = photo.read_bytes()
         bad.write_bytes(data[: len(data) // 3])
+    elif make == "too_thick":  # thicker than the camera is high (once a remap assertion, exit 70)
+        cv2.imwrite(str(bad), image)
+        ref += ["--thickness", "1e9"]
     else:
         cv2.imwrite(str(bad), image)
         ref = ["--reference", "disc:20"]

@@ -181,6 +181,10 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
     t = float(thickness_mm or 0.0)
     ref, notes, circle = _find_reference(image, spec, intrinsics, t)
     warnings += notes
+    camera_height = float(ref.mapping.camera_center_mm[2])
+    if t >= camera_height:
+        raise InputError(f"--thickness {t:g} mm: the camera is {camera_height:.0f} mm above the table, so no part "
+                         "under it is that thick", hint="give the part's thickness in mm")
     keep_inside = ref.exclude_px if spec.kind == "circle" else ()
     parts = segment_parts(image, exclude_px=ref.exclude_px, region_px=ref.region_px, roi=roi,
                           keep_inside=keep_inside)
