@@ -28,10 +28,39 @@ class CameraCalibration:
     per_view: list[dict[str, Any]]
     board: str
     skipped: list[dict[str, str]] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {"schema": "asbuilt.camera/1", "camera": self.intrinsics.to_dict(), "rms_px": self.rms_px,
-                "per_view": self.per_view, "board": self.board, "skipped": self.skipped}
+                "per_view": self.per_view, "board": self.board, "skipped": self.skipped, "warnings": self.warnings}
+
+
+#: a calibration fitting its corners worse than this (px RMS) is suspect: blur, a bent board, a wrong spec
+SUSPECT_RMS_PX = 1.0
+#: two views whose board corners lie within this of each other (px, the largest) are one pose
+SAME_VIEW_PX = 0.5
+
+
+def _distinct_views(img_pts: list[np.ndarray]) -> int:
+    """How many of the views (corner arrays (K, 1, 2)) show the board at different places in the image."""
+    distinct: list[np.ndarray] = []
+    for pts in img_pts:
+        if not any(p.shape == pts.shape and float(np.abs(p - pts).max()) <= SAME_VIEW_PX for p in distinct):
+            distinct.append(pts)
+    return len(distinct)
+
+
+def _suspect(intr: CameraIntrinsics, rms: float) -> list[str]:
+    """Warnings about a calibration that converged but looks wrong."""
+    notes = []
+    if rms > SUSPECT_RMS_PX:
+        notes.append(f"the corners fit with {rms:.2f} px RMS (over {SUSPECT_RMS_PX:g} px): check the board spec, "
+                     "its flatness and the photos' focus")
+    cx, cy = intr.K[0, 2], intr.K[1, 2]
+    if abs(cx - intr.width / 2) > 0.2 * intr.width or abs(cy - intr.height / 2) > 0.2 * intr.height:
+        notes.append(f"the principal point ({cx:.0f}, {cy:.0f}) px lies far from the image centre: the views "
+                     "may not constrain it; take more views, tilted in different directions, or use --model k1")
+    return notes
 
 
 def calibrate_camera(images: list[np.ndarray], spec: BoardSpec, *, names: list[str] | None = None,
@@ -74,6 +103,10 @@ def calibrate_camera(images: list[np.ndarray], spec: BoardSpec, *, names: list[s
     if len(used) < 3:
         raise CalibrationError(f"only {len(used)} of {len(images)} photos show the board ({spec.to_str()}); at least "
                                "3 views are needed", hint="take 10-20 views of the board at different tilts")
+    if _distinct_views(img_pts) < 3:
+        raise CalibrationError(f"the {len(used)} photos show the board in only {_distinct_views(img_pts)} different "
+                               "place(s) in the image (the same photo given twice?); at least 3 views are needed",
+                               hint="take 10-20 views of the board at different tilts")
     flags = {"k1k2p1p2k3": 0, "k1k2p1p2": cv2.CALIB_FIX_K3,
              "k1": cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST}[model]
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
@@ -93,4 +126,4 @@ def calibrate_camera(images: list[np.ndarray], spec: BoardSpec, *, names: list[s
     intr = CameraIntrinsics(K, np.asarray(dist, dtype=np.float64).ravel()[:8], w, h)
     if not math.isfinite(rms):
         raise CalibrationError("the calibration did not converge")
-    return CameraCalibration(intr, float(rms), per_view, spec.to_str(), skipped)
+    return CameraCalibration(intr, float(rms), per_view, spec.to_str(), skipped, _suspect(intr, float(rms)))

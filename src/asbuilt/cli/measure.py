@@ -139,6 +139,8 @@ def calibrate_camera_command(
     atomic_write_text(out, text)
     for s in result.skipped:
         _console.warn(f"{s['image']}: skipped ({s['reason']})")
+    for note in result.warnings:
+        _console.warn(note)
     if json_output:
         _console.out(text)
     else:
