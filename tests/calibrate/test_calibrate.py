@@ -58,6 +58,10 @@ def test_aruco_mapping_matches_truth(mat_photo) -> None:  # type: ignore[no-unty
     true = float(np.linalg.norm(world[1] - world[0]))
     assert abs(np.linalg.norm(mm[1] - mm[0]) - true) / true < 5e-4  # 0.05 % at 0.64 mm/px
     np.testing.assert_allclose(ref.mapping.camera_center_mm[2], cam.center_world_mm[2], rtol=5e-3)
+    # a layout listing fewer markers than are on the mat: the others are named (it may be the wrong layout)
+    one = {**layout, "markers": layout["markers"][:1]}
+    _, notes_one = marker_mapping(render.image, MatLayout.from_dict(one), intrinsics=cam.intrinsics)
+    assert any("not in the layout" in note for note in notes_one)
     # a point on a plane 6 mm up maps through the camera centre
     up = np.array([[20.0, 10.0, 6.0], [60.0, -30.0, 6.0]])
     mm_up = ref.mapping.to_plane(cam.project(up), 6.0)

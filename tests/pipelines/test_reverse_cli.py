@@ -202,6 +202,7 @@ def test_plate_uniform_section_extruded(tmp_path: Path) -> None:
     ("bad_mode", InputError.exit_code, "--mode"),
     ("no_sticker", DetectionError.exit_code, "circular reference sticker"),
     ("corrupt", InputError.exit_code, "top.png"),
+    ("same_photo", InputError.exit_code, "same photo"),
 ])
 def test_bad_inputs(bracket: tuple[Path, dict[str, Path], Any, Path, int], tmp_path: Path, make: str,
                     code: int, message: str, capsys: pytest.CaptureFixture[str]) -> None:
@@ -214,6 +215,8 @@ def test_bad_inputs(bracket: tuple[Path, dict[str, Path], Any, Path, int], tmp_p
         views = ["--top", str(top)]
     elif make == "bad_mode":
         views = ["--top", str(top), "--front", str(front), "--mode", "loft"]
+    elif make == "same_photo":
+        views = ["--top", str(top), "--front", str(top)]
     elif make == "no_sticker":
         grey = cv2.cvtColor(cv2.imread(str(top)), cv2.COLOR_BGR2GRAY)  # the red sticker turns grey
         cv2.imwrite(str(tmp_path / "top.png"), cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR))

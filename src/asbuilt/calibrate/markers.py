@@ -222,6 +222,10 @@ def marker_mapping(image: np.ndarray, layout: MatLayout, *, intrinsics: CameraIn
                                         centre_px=np.array([(w - 1) / 2.0, (h - 1) / 2.0]), undistorted=True)
     if len(used) < len(layout.ids):
         notes.append(f"{len(used)} of the layout's {len(layout.ids)} markers were found (ids {used})")
+    unlisted = sorted(set(found) - set(index))
+    if unlisted:
+        notes.append(f"ArUco markers {unlisted} ({layout.dictionary}) are in view but not in the layout: if they "
+                     "are on the mat, --markers names another layout than the one printed, and the scale is wrong")
     if len(used) >= 3:
         import cv2
 

@@ -188,6 +188,10 @@ def reverse_command(
     _check_positive(tolerance, "--tolerance")
     spec = parse_reference(reference, markers, board, color=reference_color)
     photos = {name: path for name, path in (("top", top), ("front", front), ("side", side)) if path is not None}
+    resolved = [path.resolve() for path in photos.values()]
+    if len(set(resolved)) < len(resolved):
+        raise InputError("two views are the same photo file",
+                         hint="give each of --top, --front and --side its own photo")
     with _console.progress("reverse engineering") as progress:
         model, result = reverse_views(photos, spec, calibration=calibration, mode=mode, tolerance_mm=tolerance,
                                       progress=progress)
