@@ -110,13 +110,27 @@ def run(argv: Sequence[str] | None = None) -> int:
         _console.info("interrupted")
         return 130
     except Exception as exc:
+        if _stopped:  # a stop during an engine's import surfaces as that engine's ImportError
+            _console.info("interrupted")
+            return 130
         _console.internal_error(exc)
         return EXIT_INTERNAL
     return returned if isinstance(returned, int) else 0
 
 
+#: set by :func:`main`'s signal handler: a stop was asked for
+_stopped: list[int] = []
+
+
+def _stop(signum: int, frame: object) -> None:
+    """SIGINT / SIGTERM: note it and raise KeyboardInterrupt (which removes a staging folder)."""
+    _stopped.append(signum)
+    raise KeyboardInterrupt
+
+
 def main() -> None:
     """Console-script entry point. SIGTERM (``kill``, a job scheduler) stops a command as Ctrl-C does:
     its staging folder is removed and it exits with 130."""
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
     sys.exit(run())
