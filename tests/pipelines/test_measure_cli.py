@@ -124,6 +124,8 @@ def test_mat_writes_all_three_files_or_none(tmp_path: Path, capsys: pytest.Captu
     ("corrupt", InputError.exit_code, "photo.png"),
     ("bad_reference", InputError.exit_code, "circle:DIAMETER_MM"),
     ("too_thick", InputError.exit_code, "above the table"),
+    ("tiny", InputError.exit_code, "too small"),
+    ("second_of_two_blurred", ImageQualityError.exit_code, "photo.png: "),
 ])
 def test_bad_inputs(measured, tmp_path: Path, make: str, code: int, message: str,  # type: ignore[no-untyped-def]
                     capsys: pytest.CaptureFixture[str]) -> None:
@@ -145,6 +147,11 @@ def test_bad_inputs(measured, tmp_path: Path, make: str, code: int, message: str
     elif make == "too_thick":  # thicker than the camera is high (once a remap assertion, exit 70)
         cv2.imwrite(str(bad), image)
         ref += ["--thickness", "1e9"]
+    elif make == "tiny":  # once blamed on focus
+        cv2.imwrite(str(bad), image[:1, :1])
+    elif make == "second_of_two_blurred":  # the message names which photo
+        cv2.imwrite(str(bad), cv2.GaussianBlur(image, (0, 0), 6.0))
+        ref = [str(photo), *ref]
     else:
         cv2.imwrite(str(bad), image)
         ref = ["--reference", "disc:20"]

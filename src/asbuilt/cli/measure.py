@@ -64,7 +64,6 @@ def measure_command(
 
     _console.set_json_mode(json_output)
     check_output_dir(out)
-    _check_positive(thickness, "--thickness")
     _check_positive(tolerance, "--tolerance")
     spec = parse_reference(reference, markers, board, color=reference_color)
     with _console.progress("measuring") as progress:

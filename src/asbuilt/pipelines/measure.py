@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from asbuilt.errors import CalibrationError, InputError, InvalidValueError
+from asbuilt.errors import AsbuiltError, CalibrationError, InputError, InvalidValueError
 
 if TYPE_CHECKING:
     from asbuilt.profile.dimensions import MeasuredObject
@@ -176,6 +176,9 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
         from asbuilt.io import read_image
 
         image = read_image(p)
+    if min(image.shape[:2]) < MIN_PHOTO_PX:
+        raise InputError(f"{p.name}: the photo is {image.shape[1]}x{image.shape[0]} px, too small to measure a part "
+                         f"in (at least {MIN_PHOTO_PX} px a side)", hint="give the camera's full-size photo")
     warnings: list[str] = []
     quality = check_image_quality(image)
     t = float(thickness_mm or 0.0)
@@ -243,6 +246,9 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
     return PhotoMeasurement(p, image, ref, objects, rings_px, quality.to_dict(), warnings)
 
 
+#: the smallest photo side measured (px): a reference and a part need more than a thumbnail
+MIN_PHOTO_PX = 100
+
 #: outline departure from its fitted primitives (RMS, px) beyond which a photo's part gets a warning: on the
 #: measurement benchmark's 176 photos (four seeds) 17 passed it, among them the three worst (0.65-1.7 % off),
 #: 8 of the 48 more than 0.1 % off, and 7 within 0.05 %
@@ -296,8 +302,13 @@ def measure_photos(paths: list[str | Path], spec: ReferenceSpec, *, calibration:
     intrinsics = read_calibration(calibration)
     results = []
     for i, path in enumerate(paths):
-        results.append(measure_photo(path, spec, intrinsics=intrinsics, thickness_mm=thickness_mm, roi=roi,
-                                     tolerance_mm=tolerance_mm))
+        try:
+            results.append(measure_photo(path, spec, intrinsics=intrinsics, thickness_mm=thickness_mm, roi=roi,
+                                         tolerance_mm=tolerance_mm))
+        except AsbuiltError as exc:
+            if len(paths) == 1 or Path(path).name in exc.message:
+                raise
+            raise type(exc)(f"{Path(path).name}: {exc.message}", hint=exc.hint) from None  # which of the photos
         if progress is not None:
             progress(i + 1, len(paths))
     objects: list[dict[str, Any]] = []
