@@ -56,3 +56,17 @@ def test_failure_leaves_previous_run_untouched(tmp_path: Path) -> None:
         raise RuntimeError("boom")
     assert sorted(p.name for p in out.iterdir()) == sorted([RUN_MARK, "old.txt"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_an_earlier_runs_folder_that_holds_an_input_is_refused(tmp_path: Path) -> None:
+    from asbuilt.io.rundir import check_output_dir
+
+    capture = tmp_path / "capture"
+    with staged_output_dir(capture) as staging:
+        (staging / "frame_000.png").write_bytes(b"frame")
+    assert check_output_dir(capture) == capture.resolve()  # a marked run folder may be replaced...
+    with pytest.raises(InputError, match="holds the input"):  # ...but not by a run that reads it
+        check_output_dir(capture, [tmp_path / "calib.json", capture])
+    with pytest.raises(InputError, match="holds the input"):
+        check_output_dir(capture, [capture / "frame_000.png"])
+    assert check_output_dir(capture, [None, tmp_path / "not-there"]) == capture.resolve()

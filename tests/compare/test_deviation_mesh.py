@@ -225,6 +225,11 @@ def test_an_inside_out_closed_mesh_is_turned_around_with_a_warning(box_mesh, box
     np.testing.assert_allclose(signed_distances(points, surface).distance_mm, box_sdf(points, HALF),
                                rtol=0.0, atol=ATOL)
     np.testing.assert_array_equal(surface.mesh.faces, mesh.faces)
+    # triangles oriented unlike each other (two flipped): the volume tells nothing, taken as it is
+    mixed_faces = mesh.faces.copy()
+    mixed_faces[:2] = mixed_faces[:2, ::-1]
+    mixed = Mesh(mesh.vertices_mm, mixed_faces)
+    np.testing.assert_array_equal(NominalSurface(mixed).mesh.faces, mixed_faces)
     # an open mesh has no volume to tell in from out: taken as it is, whichever way it faces
     open_mesh = box_mesh(HALF, drop_top=True)
     flipped_open = Mesh(open_mesh.vertices_mm, open_mesh.faces[:, ::-1])

@@ -291,6 +291,10 @@ def test_a_binary_ply_with_more_rows_than_its_header_declares_is_refused(write_b
     assert len(read_point_cloud(write_bytes("ok.ply", header % 100 + rows))) == 100
     with pytest.raises(InputError, match="1080 bytes follow the 10 vertex rows"):
         read_point_cloud(write_bytes("short.ply", header % 10 + rows))
+    # a newline after the data loses nothing; a comment naming end_header is no end of the header
+    assert len(read_point_cloud(write_bytes("newline.ply", header % 100 + rows + b"\n"))) == 100
+    commented = header.replace(b"element vertex", b"comment not the end_header yet\nelement vertex")
+    assert len(read_point_cloud(write_bytes("comment.ply", commented % 100 + rows))) == 100
 
 
 def test_header_only_and_vertexless_ply(write_bytes: Writer) -> None:

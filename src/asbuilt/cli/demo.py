@@ -23,7 +23,7 @@ def demo_command(
 
     _console.set_json_mode(json_output)
     with _console.progress("scanning and inspecting the demo part") as progress, staged_output_dir(out) as staging:
-        result = run_demo(staging, seed=seed, progress=progress, final_dir=Path(out).resolve())
+        result = run_demo(staging, seed=seed, progress=progress, final_dir=Path(out).expanduser().resolve())
     folder = Path(out).resolve()
     if json_output:
         _console.emit_json({

@@ -79,7 +79,7 @@ def inspect_command(
     from asbuilt.io.rundir import check_output_dir, staged_output_dir
     from asbuilt.pipelines.inspect import inspect_scan, write_inspection
 
-    check_output_dir(out)  # refused before the work, not after it
+    check_output_dir(out, [scan, cad, initial])  # refused before the work, not after it
 
     _console.set_json_mode(json_output)
     band = Tolerance.from_options(tolerance, upper_mm=upper, lower_mm=lower)

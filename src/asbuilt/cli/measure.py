@@ -63,7 +63,7 @@ def measure_command(
     from asbuilt.pipelines.measure import measure_photos, parse_reference, write_measurement
 
     _console.set_json_mode(json_output)
-    check_output_dir(out)
+    check_output_dir(out, [*images, calibration, markers])
     _check_positive(tolerance, "--tolerance")
     spec = parse_reference(reference, markers, board, color=reference_color)
     with _console.progress("measuring") as progress:
@@ -183,7 +183,7 @@ def reverse_command(
         raise InputError(f"--mode {mode!r}: use one of {', '.join(MODES)}")
     if front is None and side is None:
         raise InputError("reverse needs --front or --side besides --top", hint="give --front (and --side)")
-    check_output_dir(out)
+    check_output_dir(out, [top, front, side, calibration, markers])
     _check_positive(tolerance, "--tolerance")
     spec = parse_reference(reference, markers, board, color=reference_color)
     photos = {name: path for name, path in (("top", top), ("front", front), ("side", side)) if path is not None}

@@ -90,7 +90,7 @@ def reconstruct_command(
     from asbuilt.pipelines.sl import reconstruct_folder, write_reconstruction
     from asbuilt.scan.structured_light.decode import DecodeOptions
 
-    check_output_dir(out)  # refused before the work, not after it
+    check_output_dir(out, [capture, calibration, patterns])  # refused before the work, not after it
 
     _console.set_json_mode(json_output)
     options = DecodeOptions(min_contrast=min_contrast, min_modulation=min_modulation)
@@ -178,7 +178,7 @@ def capture_command(
         run_capture,
     )
 
-    check_output_dir(out)  # refused before the capture, not after it
+    check_output_dir(out, [patterns])  # refused before the capture, not after it
 
     seq = read_manifest(patterns)
     try:
@@ -222,7 +222,7 @@ def merge_command(
     from asbuilt.io.rundir import check_output_dir, staged_output_dir
     from asbuilt.pipelines.sl import merge_clouds, write_merged
 
-    check_output_dir(out)  # refused before the work, not after it
+    check_output_dir(out, scans)  # refused before the work, not after it
 
     def floats(text: str | None, option: str, n: int | None) -> list[float] | None:
         if text is None:

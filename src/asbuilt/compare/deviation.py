@@ -173,8 +173,9 @@ class NominalSurface:
 
 
 def _facing_outwards(mesh: Mesh, query: MeshQuery) -> tuple[Mesh, MeshQuery]:
-    """``mesh`` and its ``query``, or, when the mesh is closed (every welded edge between two triangles)
-    and encloses a negative volume, the mesh with every triangle turned around and its query (warned).
+    """``mesh`` and its ``query``, or, when the mesh is closed (every welded edge between two triangles),
+    its triangles are oriented alike and it encloses a negative volume, the mesh with every triangle
+    turned around and its query (warned).
 
     The sign of a deviation is that of the triangles' orientation (their pseudo-normals point out of
     the material). An open mesh has no volume to tell in from out, and is taken as it is.
@@ -185,6 +186,13 @@ def _facing_outwards(mesh: Mesh, query: MeshQuery) -> tuple[Mesh, MeshQuery]:
     from asbuilt.errors import AsbuiltWarning
 
     if query.edge_face_count.size == 0 or not np.all(query.edge_face_count == 2):
+        return mesh, query
+    # oriented alike: every edge run one way by one of its triangles and the other way by the other (else
+    # the volume depends on the origin and tells nothing)
+    tri = query.tri
+    directed = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+    keys = directed[:, 0] * np.int64(query.vertices_c.shape[0]) + directed[:, 1]
+    if np.unique(keys).size != keys.size:
         return mesh, query
     corners = query.vertices_c[query.tri]
     volume = float(np.einsum("ij,ij->", corners[:, 0], np.cross(corners[:, 1], corners[:, 2]))) / 6.0

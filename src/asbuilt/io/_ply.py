@@ -90,13 +90,13 @@ def _check_no_trailing_data(path: Path, ply: Any) -> None:
         return
     with open(path, "rb") as handle:
         head = handle.read(1 << 16)
-    end = head.find(b"end_header")
-    if end < 0 or head.find(b"\n", end) < 0:
+    end = re.search(rb"(?m)^end_header[ \t]*\r?\n", head)
+    if end is None:
         return
-    expected = head.find(b"\n", end) + 1 + sum(el.count * np.dtype(el.dtype(ply.byte_order)).itemsize
-                                                for el in ply.elements)
+    rows = [np.dtype(el.dtype(ply.byte_order)).itemsize for el in ply.elements]
+    expected = end.end() + sum(el.count * row for el, row in zip(ply.elements, rows, strict=True))
     size = path.stat().st_size
-    if size > expected:
+    if size - expected >= min(rows, default=1):  # a stray newline after the data loses nothing
         counts = ", ".join(f"{el.count} {el.name}" for el in ply.elements)
         raise InputError(
             f"{path.name}: {size - expected} bytes follow the {counts} rows its header declares: the header's "

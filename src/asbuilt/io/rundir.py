@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -31,24 +31,40 @@ def _replaceable(folder: Path) -> bool:
     return (folder / RUN_MARK).is_file() or not any(folder.iterdir())
 
 
-def check_output_dir(outdir: str | Path) -> Path:
-    """``outdir`` resolved, if a run may write it (see the module notes); a command that works before it
-    writes calls this first, so that a wrong ``--out`` is refused before the work.
+def check_output_dir(outdir: str | Path, inputs: Iterable[str | Path | None] = ()) -> Path:
+    """``outdir`` resolved, if a run may write it (see the module notes) and it holds none of the
+    command's ``inputs`` (an earlier run's folder, a capture, read and then replaced, would be lost);
+    a command that works before it writes calls this first, so that a wrong ``--out`` is refused
+    before the work.
 
     Raises
     ------
     InputError
-        ``outdir`` exists and is a file, or a folder that holds files no asbuilt run wrote.
+        ``outdir`` exists and is a file, or a folder that holds files no asbuilt run wrote or one of
+        ``inputs``, or it (or the folder it goes in) cannot be read or written.
     """
     target = Path(outdir).expanduser().resolve()
-    if target.exists() and not target.is_dir():
-        raise InputError(f"output folder {target} exists and is a file", hint="choose another --out")
-    if target.is_dir() and not _replaceable(target):
-        raise InputError(
-            f"output folder {target} holds files that no asbuilt run wrote; a run replaces its --out "
-            "folder whole, and would delete them",
-            hint="give --out a new or empty folder (or the folder of an earlier run, which is replaced)",
-        )
+    try:
+        if target.exists() and not target.is_dir():
+            raise InputError(f"output folder {target} exists and is a file", hint="choose another --out")
+        if target.is_dir() and not _replaceable(target):
+            raise InputError(
+                f"output folder {target} holds files that no asbuilt run wrote; a run replaces its --out "
+                "folder whole, and would delete them",
+                hint="give --out a new or empty folder (or the folder of an earlier run, which is replaced)",
+            )
+    except OSError as exc:
+        raise InputError(f"cannot read the output folder {target}: {exc.strerror}", hint="check --out") from None
+    for item in inputs:
+        if item is None:
+            continue
+        path = Path(item).expanduser().resolve()
+        if path.exists() and (path == target or path.is_relative_to(target)):
+            raise InputError(f"--out {target} holds the input {path}: the run would replace it",
+                             hint="give --out another folder")
+    parent = next((p for p in target.parents if p.exists()), target.anchor)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"cannot create the output folder {target}: {parent} is not writable", hint="check --out")
     return target
 
 

@@ -184,10 +184,6 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
     t = float(thickness_mm or 0.0)
     ref, notes, circle = _find_reference(image, spec, intrinsics, t)
     warnings += notes
-    camera_height = float(ref.mapping.camera_center_mm[2])
-    if t >= camera_height:
-        raise InputError(f"--thickness {t:g} mm: the camera is {camera_height:.0f} mm above the table, so no part "
-                         "under it is that thick", hint="give the part's thickness in mm")
     keep_inside = ref.exclude_px if spec.kind == "circle" else ()
     parts = segment_parts(image, exclude_px=ref.exclude_px, region_px=ref.region_px, roi=roi,
                           keep_inside=keep_inside)
@@ -198,6 +194,10 @@ def measure_photo(path: str | Path, spec: ReferenceSpec, *, intrinsics: Any = No
         elif on_part:
             warnings.append("the sticker lies on the part: its faces are measured in the sticker's plane; give "
                             "--thickness to correct the edges seen at the part's foot")
+    camera_height = float(ref.mapping.camera_center_mm[2])  # above the table (a sticker on the part: moved up)
+    if t >= camera_height:
+        raise InputError(f"--thickness {t:g} mm: the camera is {camera_height:.0f} mm above the table, so no part "
+                         "under it is that thick", hint="give the part's thickness in mm")
     if thickness_mm is None:
         warnings.append("no --thickness: the outline is taken in the reference plane (a part of thickness t "
                         "reads larger by about t / camera height); no solid is written")

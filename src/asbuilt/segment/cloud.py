@@ -544,6 +544,8 @@ class StrayTest:
         flagged their neighbours in turn (a noiseless benchmark scan of a slotted bar: 20 -> 32 of its
         30 000 points).
         """
+        if passes < 1:
+            raise InvalidValueError(f"StrayTest.mask: passes must be at least 1, got {passes}")
         points, pool = self.points, self.pool
         test = np.flatnonzero(np.asarray(candidates, dtype=bool) & self.valid)
         stray = np.zeros(len(points), dtype=bool)
@@ -560,8 +562,8 @@ class StrayTest:
         flagged = np.zeros(pool.size, dtype=bool)
         rows = np.arange(test.size)
         for done in range(passes):
-            # the nearest neighbours not flagged (flagged ones only where too few are left), not itself
-            passed_over = flagged[index[rows]] | (index[rows] == own[rows, None])
+            # the nearest neighbours not flagged (flagged ones only where too few are left), itself last
+            passed_over = flagged[index[rows]].astype(np.int8) + 2 * (index[rows] == own[rows, None])
             order = np.argsort(passed_over, axis=1, kind="stable")[:, :neighbours]
             around = pool[np.take_along_axis(index[rows], order, axis=1)]  # (R, neighbours) rows of points
             found = _off_surface(points, test, around, ratio) if done == 0 else np.zeros(rows.size, dtype=bool)
