@@ -131,6 +131,7 @@ def _stop(signum: int, frame: object) -> None:
 def main() -> None:
     """Console-script entry point. SIGTERM (``kill``, a job scheduler) stops a command as Ctrl-C does:
     its staging folder is removed and it exits with 130."""
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(signum) is not signal.SIG_IGN:  # a job started to ignore it keeps ignoring it
+            signal.signal(signum, _stop)
     sys.exit(run())
