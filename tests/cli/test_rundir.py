@@ -70,3 +70,20 @@ def test_an_earlier_runs_folder_that_holds_an_input_is_refused(tmp_path: Path) -
     with pytest.raises(InputError, match="holds the input"):
         check_output_dir(capture, [capture / "frame_000.png"])
     assert check_output_dir(capture, [None, tmp_path / "not-there"]) == capture.resolve()
+
+
+def test_a_stop_during_the_swap_of_folders_waits_until_it_is_done() -> None:
+    import os
+    import signal
+
+    from asbuilt.io.rundir import _signals_held
+
+    seen: list[int] = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: seen.append(signum))
+    try:
+        with _signals_held():
+            os.kill(os.getpid(), signal.SIGTERM)
+            assert seen == []  # held back while the old run is moved aside and the new one in
+        assert seen == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, previous)
