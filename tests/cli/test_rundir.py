@@ -83,7 +83,21 @@ def test_a_stop_during_the_swap_of_folders_waits_until_it_is_done() -> None:
     try:
         with _signals_held():
             os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(1000):  # Python runs a handler between bytecodes: give it the chance
+                pass
             assert seen == []  # held back while the old run is moved aside and the new one in
         assert seen == [signal.SIGTERM]
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def test_the_current_folder_is_no_output_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from asbuilt.io.rundir import check_output_dir
+
+    run = tmp_path / "run"
+    with staged_output_dir(run):
+        pass
+    monkeypatch.chdir(run)  # an earlier run's folder, marked, but the shell stands in it
+    with pytest.raises(InputError, match="current folder"):
+        check_output_dir(".")
+    assert check_output_dir("below") == run.resolve() / "below"

@@ -15,6 +15,7 @@ import os
 import shutil
 import signal
 import tempfile
+import threading
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -42,7 +43,8 @@ def check_output_dir(outdir: str | Path, inputs: Iterable[str | Path | None] = (
     ------
     InputError
         ``outdir`` exists and is a file, or a folder that holds files no asbuilt run wrote or one of
-        ``inputs``, or it (or the folder it goes in) cannot be read or written.
+        ``inputs``, it is (or holds) the current folder, or it (or the folder it goes in) cannot be read
+        or written.
     """
     target = Path(outdir).expanduser().resolve()
     try:
@@ -63,6 +65,13 @@ def check_output_dir(outdir: str | Path, inputs: Iterable[str | Path | None] = (
         if path.exists() and (path == target or path.is_relative_to(target)):
             raise InputError(f"--out {target} holds the input {path}: the run would replace it",
                              hint="give --out another folder")
+    try:
+        here = Path.cwd().resolve()
+    except OSError:  # the current folder was removed: nothing to keep it from
+        here = None
+    if here is not None and (here == target or here.is_relative_to(target)):
+        raise InputError(f"--out {target} is the current folder (or holds it): the run would replace it "
+                         "from under the shell", hint="give --out a folder beside or below the current one")
     parent = next((p for p in target.parents if p.exists()), target.anchor)
     if not os.access(parent, os.W_OK | os.X_OK):
         raise InputError(f"cannot create the output folder {target}: {parent} is not writable", hint="check --out")
@@ -97,23 +106,31 @@ def staged_output_dir(outdir: str | Path) -> Iterator[Path]:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     old = None
-    with _signals_held():  # a stop between the two renames would leave neither run at --out
+    # a stop between the two renames would leave neither run at --out, one before the removal the old run
+    with _signals_held():
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
             target.rename(old / target.name)
         staging.rename(target)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 @contextmanager
 def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held back for the block (delivered after it), where the platform can."""
-    if not hasattr(signal, "pthread_sigmask"):
+    """SIGINT and SIGTERM held back for the block and raised after it (from the main thread; elsewhere
+    Python cannot set handlers). Masking the signal would not do: another thread (a BLAS or OpenMP
+    pool's) takes it, and Python runs its handler in the main thread all the same."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    held: list[int] = []
+    previous = {signum: signal.signal(signum, lambda number, frame: held.append(number))
+                for signum in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        for number in held:
+            signal.raise_signal(number)
