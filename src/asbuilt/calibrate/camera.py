@@ -103,8 +103,9 @@ def calibrate_camera(images: list[np.ndarray], spec: BoardSpec, *, names: list[s
     if len(used) < 3:
         raise CalibrationError(f"only {len(used)} of {len(images)} photos show the board ({spec.to_str()}); at least "
                                "3 views are needed", hint="take 10-20 views of the board at different tilts")
-    if _distinct_views(img_pts) < 3:
-        raise CalibrationError(f"the {len(used)} photos show the board in only {_distinct_views(img_pts)} different "
+    distinct = _distinct_views(img_pts)
+    if distinct < 3:
+        raise CalibrationError(f"the {len(used)} photos show the board in only {distinct} different "
                                "place(s) in the image (the same photo given twice?); at least 3 views are needed",
                                hint="take 10-20 views of the board at different tilts")
     flags = {"k1k2p1p2k3": 0, "k1k2p1p2": cv2.CALIB_FIX_K3,

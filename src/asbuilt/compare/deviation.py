@@ -194,7 +194,7 @@ def _facing_outwards(mesh: Mesh, query: MeshQuery) -> tuple[Mesh, MeshQuery]:
     keys = directed[:, 0] * np.int64(query.vertices_c.shape[0]) + directed[:, 1]
     if np.unique(keys).size != keys.size:
         return mesh, query
-    corners = query.vertices_c[query.tri]
+    corners = query.vertices_c[tri]
     volume = float(np.einsum("ij,ij->", corners[:, 0], np.cross(corners[:, 1], corners[:, 2]))) / 6.0
     if volume >= 0.0:
         return mesh, query
