@@ -168,10 +168,34 @@ def test_table_in_a_holes_shadow_is_seen_through() -> None:
     chroma += rng.normal(0.0, 0.002, chroma.shape)
     dist, dist_abs = _nearest(chroma.astype(np.float32), table[None, :], np.array([0.007]))
     assert np.median(dist[hole & (xx >= 60)]) > 6.0  # the lit table's 3-spread test alone misses the shadow
-    opened = _seen_through(fg, chroma, dist, dist_abs, table[None, :])
+    opened = _seen_through(fg, chroma, dist, dist_abs, table[None, :], np.full((h, w), 100.0))
     assert opened[hole].mean() > 0.9
     assert not opened[edge].any()
     assert not opened[(fg == 1) & ~hole].any()
+
+
+def test_specks_of_a_grey_part_near_the_tables_colour_stay_shut() -> None:
+    """Grey metal on a grey table, as JPEG: the part's chromaticity scatters towards the table's, and specks of
+    it come within the table's 3 spreads. Their mean lies a few of the part's own deviations off its colour,
+    not ``PART_SCATTERS``: they stay part (they opened as 1-2 mm false holes on ``synth views`` photos)."""
+    from asbuilt.segment.image import PART_SCATTERS, _nearest, _seen_through
+
+    rng = np.random.default_rng(5)
+    h, w = 100, 120
+    table = np.array([0.02, 0.01])
+    chroma = np.broadcast_to(table, (h, w, 2)).copy()
+    fg = np.zeros((h, w), np.uint8)
+    fg[20:80, 20:100] = 1
+    chroma[20:80, 20:100] = table + np.array([0.04, 0.0]) + rng.normal(0.0, 0.01, (60, 80, 2))
+    specks = np.zeros((h, w), bool)
+    for y, x in ((30, 30), (40, 70), (55, 45), (65, 85), (70, 30)):
+        specks[y:y + 5, x:x + 5] = True
+    chroma[specks] = table + rng.normal(0.0, 0.002, (int(specks.sum()), 2))
+    dist, dist_abs = _nearest(chroma.astype(np.float32), table[None, :], np.array([0.004]))
+    assert (dist[specks] < 3.0).mean() > 0.9  # each pixel passes the table's test
+    assert PART_SCATTERS > 0.04 / 0.01  # the specks' mean: ~3.4 of the part's median deviations off its colour
+    brightness = np.full((h, w), 120.0) + rng.normal(0.0, 5.0, (h, w))  # the specks as bright as the face
+    assert not _seen_through(fg, chroma, dist, dist_abs, table[None, :], brightness)[fg == 1].any()
 
 
 @pytest.mark.parametrize(("half_axes", "lit"), [((5, 12), True), ((10, 18), False), ((13, 20), False)],

@@ -295,7 +295,7 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
     if by_colour:
         # what GrabCut smoothed over but has the background's chromaticity is the table seen through a hole
         # (lit or in the hole's shadow): open it again
-        fg[_seen_through(fg, chroma, dist, dist_abs, centres)] = 0
+        fg[_seen_through(fg, chroma, dist, dist_abs, centres, _brightness(small))] = 0
     fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     full = cv2.resize(fg.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) >= 0.5 if scale < 1.0 \
@@ -335,10 +335,21 @@ def segment_parts(image: np.ndarray, *, exclude_px: tuple[np.ndarray, ...] | lis
 #: a pixel inside a part's outline whose chromaticity is at least this many times closer to a background
 #: colour than to the part's is the table seen through a hole
 SEEN_THROUGH_RATIO = 0.25
+#: ... and a region of such pixels is the table only when its mean chromaticity lies this many of the part's
+#: own median deviations from the part's median colour
+PART_SCATTERS = 10.0
+#: ... or, from this many of them, when its mean brightness also lies this many of the part's median
+#: deviations of brightness from the part's median
+PART_SCATTERS_LIT, PART_BRIGHTNESS_SCATTERS = 4.0, 4.0
+
+
+def _brightness(image: np.ndarray) -> np.ndarray:
+    """(H, W) float32: the mean of a BGR image's channels (a grey image as it is)."""
+    return image.astype(np.float32).mean(axis=2) if image.ndim == 3 else image.astype(np.float32)
 
 
 def _seen_through(fg: np.ndarray, chroma: np.ndarray, dist: np.ndarray, dist_abs: np.ndarray,
-                  centres: np.ndarray) -> np.ndarray:
+                  centres: np.ndarray, brightness: np.ndarray) -> np.ndarray:
     """(H, W) bool: the pixels of GrabCut's part mask ``fg`` (H, W) uint8 that are the table seen through a hole.
 
     Those within 3 spreads of a background colour (``dist`` (H, W), :func:`_nearest` of ``centres`` (K, 2)),
@@ -348,7 +359,8 @@ def _seen_through(fg: np.ndarray, chroma: np.ndarray, dist: np.ndarray, dist_abs
     in a hole's shadow: a dark pixel's log-chromaticity moves several of the lit table's spreads off it (the
     offset that keeps near-black ratios finite weighs more), though nowhere near the part's; GrabCut,
     smoothing over a small hole, had left 3 of 4 holes shut on a held-out photo lit from the side. Opened
-    (3 x 3) so that single noisy pixels do not count.
+    (3 x 3) so that single noisy pixels do not count, and kept by regions that stand apart from the part in
+    colour or in ``brightness`` (H, W) (:func:`_apart_from_part`).
     """
     import cv2
 
@@ -368,7 +380,52 @@ def _seen_through(fg: np.ndarray, chroma: np.ndarray, dist: np.ndarray, dist_abs
         d_part = np.linalg.norm(chroma.reshape(-1, chroma.shape[-1])[rows] - part_colour, axis=1)
         hit = rows[(d_part > 0.05) & (dist_abs.reshape(-1)[rows] < SEEN_THROUGH_RATIO * d_part)]
         table_like.reshape(-1)[hit] = True
-    return cv2.morphologyEx(table_like.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
+    opened = cv2.morphologyEx(table_like.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    return _apart_from_part(opened & fg.astype(np.uint8), fg, chroma, brightness)
+
+
+def _apart_from_part(regions: np.ndarray, fg: np.ndarray, chroma: np.ndarray, brightness: np.ndarray
+                     ) -> np.ndarray:
+    """(H, W) bool: the connected regions of ``regions`` (H, W) uint8 that reach the background around the part
+    ``fg`` (H, W) (a shadow GrabCut took in at the outline: the outline is located afterwards), and those
+    inside it whose mean chromaticity (``chroma`` (H, W, 2)) stands apart from the part's own by
+    ``PART_SCATTERS`` times the part's median deviation from its median, or by ``PART_SCATTERS_LIT`` times
+    with a mean ``brightness`` (H, W) ``PART_BRIGHTNESS_SCATTERS`` of the part's deviations off its median
+    (both taken on the part's pixels 2 px inside its outline).
+
+    Grey metal on a grey table, photographed as JPEG (``asbuilt synth views``): the part's face scatters
+    (texture, noise, JPEG's coarse chroma) towards the table's colour, its pixels passed the tests of
+    :func:`_seen_through` in specks, and 27 false 1-6 mm holes opened in 12 views of six seeds. Those specks'
+    means lie 2.3-9.4 deviations from the part's colour and are as bright as the face around them; the
+    table seen through the holes of the benchmark photos (``benchmarks/measure_bench.py``) lies 12 or more
+    off in colour, and white paper seen through a grey plate's holes (4.6-5.1 off in colour) is far brighter.
+    A 27 px speck of the seed-0 side view that is darker or brighter than the face (2.0 off in colour, 7.1
+    in brightness) stays.
+    """
+    import cv2
+
+    count, labels = cv2.connectedComponents(regions, connectivity=8)
+    inside = np.flatnonzero(cv2.erode(fg.astype(np.uint8), np.ones((5, 5), np.uint8)))
+    if count <= 1 or inside.size < 16:
+        return regions.astype(bool)
+    pixels = np.flatnonzero(labels)
+    ids = labels.reshape(-1)[pixels]
+    n = np.maximum(np.bincount(ids, minlength=count), 1).astype(np.float64)
+    off = []  # each region's mean off the part's median, in the part's median deviations: colour, brightness
+    for values in (chroma.reshape(-1, chroma.shape[-1]), brightness.reshape(-1, 1)):
+        sample = values[inside[::4]]
+        median = np.median(sample, axis=0)
+        scatter = float(np.median(np.linalg.norm(sample - median, axis=1)))
+        means = np.column_stack([np.bincount(ids, weights=values[pixels, k], minlength=count)
+                                 for k in range(values.shape[1])]) / n[:, None]
+        off.append(np.linalg.norm(means - median, axis=1) / max(scatter, 1e-6))
+    apart = (off[0] >= PART_SCATTERS) | ((off[0] >= PART_SCATTERS_LIT) & (off[1] >= PART_BRIGHTNESS_SCATTERS))
+    free = np.pad(fg == 0, 1, constant_values=True).astype(np.uint8)
+    _, around = cv2.connectedComponents(free, connectivity=4)
+    outside = cv2.dilate((around == around[0, 0])[1:-1, 1:-1].astype(np.uint8), np.ones((3, 3), np.uint8))
+    apart[np.unique(labels[outside.astype(bool)])] = True
+    apart[0] = False
+    return np.asarray(apart[labels])
 
 
 #: the table seen through a hole too small for the working image is looked for again in the photo itself, in
@@ -435,7 +492,7 @@ def _open_small_seen_through(image: np.ndarray, full: np.ndarray, fg: np.ndarray
         outside = cv2.resize(exterior[max(0, gy - 4):gy + gh + 4, max(0, gx - 4):gx + gw + 4].astype(np.uint8),
                              size, interpolation=cv2.INTER_NEAREST).astype(bool)
         holes = (part == 0) & ~outside
-        seen = _seen_through(part, chroma, wdist, wdist_abs, centres) & (part == 1)
+        seen = _seen_through(part, chroma, wdist, wdist_abs, centres, _brightness(image[y0:y1, x0:x1])) & (part == 1)
         n, found, found_stats, _ = cv2.connectedComponentsWithStats((seen | holes).astype(np.uint8), connectivity=8)
         reach = cv2.dilate(outside.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
         touching = np.bincount(found.ravel(), weights=reach.ravel(), minlength=n)
