@@ -232,6 +232,44 @@ def test_bad_inputs(bracket: tuple[Path, dict[str, Path], Any, Path, int], tmp_p
     assert not out.exists()
 
 
+def test_uncalibrated_views_find_the_camera_distance(
+        bracket: tuple[Path, dict[str, Path], Any, Path, int]) -> None:
+    """Without --calibration the mappings assume a 55° field of view (the cameras here have 16°): the views'
+    agreement gives the distance instead, and the solid comes out as with the calibration."""
+    from asbuilt.pipelines.measure import ReferenceSpec
+    from asbuilt.pipelines.reverse import reverse_views
+
+    _, photos, part, _, _ = bracket
+    model, _ = reverse_views(photos, ReferenceSpec("circle", diameter_mm=6.0, source="circle:6"))
+    distance = model.method["camera_distance"]
+    assert distance["source"] == "views" and distance["hfov_deg"] == pytest.approx(16.0, rel=0.15)
+    assert distance["disagreement"] < 0.5 * min(distance["disagreement_assumed"], distance["disagreement_flat"])
+    assert any("distance was taken from the views' agreement" in w for w in model.warnings)
+    assert not any("55°" in w for w in model.warnings)
+    dims = part.dimensions
+    np.testing.assert_allclose(model.solid["size_mm"], [dims["length_mm"], dims["width_mm"], dims["height_mm"]],
+                               rtol=REL_SIZE)
+
+
+def test_a_crossed_outline_is_untangled() -> None:
+    """Points moved onto different planes can cross where the plane changes: the ring's largest loop is kept,
+    in the ring's own direction; a simple ring is returned as it is."""
+    import shapely
+
+    from asbuilt.pipelines.reverse import _untangled
+
+    square = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
+    assert _untangled(square) is square
+    # a fold at the bottom edge: the ring runs past x = 6, back to x = 4 and on, crossing itself
+    folded = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 0.3], [4.0, -0.3], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
+    assert not shapely.Polygon(folded).is_valid
+    for ring in (folded, folded[::-1]):
+        out = _untangled(ring)
+        assert shapely.Polygon(out).is_valid
+        assert shapely.LinearRing(out).is_ccw == shapely.LinearRing(ring).is_ccw
+        assert shapely.Polygon(out).area == pytest.approx(100.0, abs=1.0)
+
+
 def test_view_helpers(rng: np.random.Generator) -> None:
     from asbuilt.pipelines.reverse import _extreme_at, _outward_normals, _straighten_deg, _windowed_extreme
 

@@ -14,7 +14,9 @@ is: for each silhouette point, the face nearest the camera at that place is the 
 the other views' silhouettes along the viewing axis (the visual hull's surface), so the point is
 mapped onto that plane instead of the reference's (:meth:`PlaneMapping.to_plane` with its height).
 Views and depths are solved alternately a few times (``passes``); the largest correction per view
-is reported.
+is reported. The correction needs each camera's distance: from ``--calibration`` (the focal length), or
+without it from the focal length, one for every view, at which the corrected views agree best on the sizes
+they share (:func:`_camera_distance_from_views`, searched on the outline points without fitting).
 
 **The solid.** For a uniform cross-section (the source's case: the front and side silhouettes are
 rectangles without holes) the top profile, holes included, is extruded by the thickness the other
@@ -31,7 +33,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -53,6 +55,11 @@ _CONSISTENT_REL = 0.01
 _RECEDING_COS = 0.1  # |cos| between an edge point's normal and its radial direction below which it may recede
 # notes of `measure_photo` that do not apply to a view: its height is taken from the other views
 _NOT_FOR_VIEWS = ("no --thickness", "the sticker lies on the part")
+# ... and the words of its notes on the camera height it assumed (a sticker; a mat or board seen straight)
+_ASSUMED_FOV = ("no --calibration: lens distortion is not corrected and the camera height",
+                "no --calibration and the view is too straight")
+# the camera distance the views agree on is taken when they agree this much better than at the assumed one
+_AGREED_SHARE = 0.5
 
 
 class ReverseModel(BaseModel):
@@ -142,6 +149,8 @@ def _fit_view(name: str, photo: Any, index: int, heights: tuple[np.ndarray, list
     mapping = photo.reference.mapping
     rel = mapping.uncertainty_mm_per_px / mapping.mm_per_px
     outer, holes = _rings_mm(photo, index, heights)
+    if heights is not None:
+        outer, holes = _untangled(outer), [_untangled(h) for h in holes]
     in_mat = measure_profile(outer, [HoleEdge(h) for h in holes], tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
                              pixel_mm=mapping.mm_per_px)
     rotation = _straighten_deg(float(in_mat.bbox["angle_deg"]))
@@ -152,26 +161,65 @@ def _fit_view(name: str, photo: Any, index: int, heights: tuple[np.ndarray, list
     offset = -0.5 * (lo + hi)
     if VIEW_AXES[name][1] == "z":  # front and side views stand on the table
         offset[1] = -lo[1]
-    part = measure_profile(_to_part(outer, rotation, offset),
-                           [HoleEdge(_to_part(h, rotation, offset)) for h in holes],
-                           tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel, pixel_mm=mapping.mm_per_px)
+    part_holes = [HoleEdge(_to_part(h, rotation, offset)) for h in holes]
+    part = measure_profile(_to_part(outer, rotation, offset), part_holes, tolerance_mm=tolerance_mm,
+                           scale_rel_uncertainty=rel, pixel_mm=mapping.mm_per_px)
+    fitted = _polygon_ring(part)
+    if heights is not None and _untangled(fitted) is not fitted:
+        # the primitives fitted on either side of such a place can cross all the same: fitted again on the
+        # outline of the crossed one's largest region
+        part = measure_profile(_untangled(fitted), part_holes, tolerance_mm=tolerance_mm,
+                               scale_rel_uncertainty=rel, pixel_mm=mapping.mm_per_px)
     return part, rotation, offset
 
 
+def _untangled(ring: np.ndarray) -> np.ndarray:
+    """A closed ring (N, 2) without the loops its own crossings make (the ring itself when it has none), in
+    its own direction.
+
+    Where the silhouette passes from an edge on one plane to an edge on another (the foot's side edge, then
+    the flange's top edge above it), the two move towards the camera's nadir by different amounts and the
+    corrected points can cross over a few tenths of a millimetre: OCCT builds no face on such an outline
+    (3 of the 6 `synth views` seeds, uncalibrated, failed so). The largest region of the repaired polygon
+    is kept.
+    """
+    import shapely
+
+    polygon = shapely.Polygon(ring)
+    if polygon.is_valid:
+        return ring
+    parts = [p for p in shapely.get_parts(shapely.make_valid(polygon)) if isinstance(p, shapely.Polygon)]
+    if not parts:
+        return ring
+    out = np.asarray(max(parts, key=lambda p: p.area).exterior.coords)[:-1]
+    return out if shapely.LinearRing(out).is_ccw == shapely.LinearRing(ring).is_ccw else out[::-1]
+
+
 def _extreme_at(ring: np.ndarray, along: int, values: np.ndarray, take_max: bool) -> np.ndarray:
-    """For a closed ring (N, 2): at each coordinate ``values`` of axis ``along``, the largest (or smallest)
-    coordinate of the other axis where the ring crosses; NaN where it does not."""
+    """For a closed ring (N, 2): at each coordinate ``values`` (M,) of axis ``along``, the largest (or smallest)
+    coordinate of the other axis where the ring crosses; NaN where it does not.
+
+    Each segment is evaluated at the values it spans only (sorted once): O(N + crossings), where a
+    segments-by-values table took 26 ms per call for a 400-point ring and 2047 values.
+    """
     a0, b0 = ring[:, along], ring[:, 1 - along]
     a1, b1 = np.roll(a0, -1), np.roll(b0, -1)
-    q = np.asarray(values, dtype=np.float64)[:, None]
+    q = np.asarray(values, dtype=np.float64)
+    order = np.argsort(q, kind="stable")
+    sorted_q = q[order]
     lo, hi = np.minimum(a0, a1), np.maximum(a0, a1)
-    hit = (q >= lo) & (q <= hi) & (hi > lo)
-    t = np.where(hit, (q - a0) / np.where(hi > lo, a1 - a0, 1.0), 0.0)
-    b = b0 + t * (b1 - b0)
-    fill = -np.inf if take_max else np.inf
-    best = np.where(hit, b, fill)
-    out = best.max(axis=1) if take_max else best.min(axis=1)
-    out[~np.isfinite(out)] = np.nan
+    first = np.searchsorted(sorted_q, lo, side="left")
+    count = np.where(hi > lo, np.searchsorted(sorted_q, hi, side="right") - first, 0)
+    segment = np.repeat(np.arange(len(a0)), count)
+    # the sorted values' positions each segment spans: first, first + 1, ... (count of them)
+    position = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count) + np.repeat(first, count)
+    t = (sorted_q[position] - a0[segment]) / (a1[segment] - a0[segment])
+    b = b0[segment] + t * (b1[segment] - b0[segment])
+    best = np.full(len(q), -np.inf if take_max else np.inf)
+    (np.maximum if take_max else np.minimum).at(best, position, b)
+    best[~np.isfinite(best)] = np.nan
+    out = np.empty_like(best)
+    out[order] = best
     return out
 
 
@@ -286,22 +334,103 @@ def _is_rectangle(measured: Any) -> bool:
     return not measured.holes and measured.area_mm2 >= _RECTANGLE_FILL * b["width_mm"] * b["height_mm"]
 
 
-def _extents(measured: Any, name: str) -> dict[str, tuple[float, float]]:
-    ring = _polygon_ring(measured)
+def _ring_extents(ring: np.ndarray, name: str) -> dict[str, tuple[float, float]]:
     u, v, _, _ = VIEW_AXES[name]
     lo, hi = ring.min(axis=0), ring.max(axis=0)
     return {u: (float(lo[0]), float(hi[0])), v: (float(lo[1]), float(hi[1]))}
 
 
+def _extents(measured: Any, name: str) -> dict[str, tuple[float, float]]:
+    return _ring_extents(_polygon_ring(measured), name)
+
+
 def _disagreement(state: Mapping[str, tuple[Any, float, np.ndarray]], names: list[str]) -> float:
     """Largest relative difference between two views' sizes of the part along a shared axis."""
-    extents = {n: _extents(state[n][0], n) for n in names}
+    return _rings_disagreement({n: _polygon_ring(state[n][0]) for n in names})
+
+
+def _rings_disagreement(rings: Mapping[str, np.ndarray]) -> float:
+    """:func:`_disagreement` of the views' part-frame rings (N, 2)."""
+    extents = {n: _ring_extents(ring, n) for n, ring in rings.items()}
     worst = 0.0
     for axis in ("x", "y", "z"):
         seen = [e[axis][1] - e[axis][0] for e in extents.values() if axis in e]
         if len(seen) >= 2:
             worst = max(worst, (max(seen) - min(seen)) / max(seen))
     return worst
+
+
+def _at_camera_height(photo: Any, factor: float) -> Any:
+    """``photo`` (a :class:`PhotoMeasurement`) with its camera ``factor`` times as high above its reference plane
+    (the camera of a focal length ``factor`` times the one its mapping assumed)."""
+    mapping = photo.reference.mapping
+    centre = np.array(mapping.camera_center_mm, dtype=np.float64)
+    centre[2] = mapping.reference_height_mm + factor * (centre[2] - mapping.reference_height_mm)
+    return replace(photo, reference=replace(photo.reference, mapping=replace(mapping, camera_center_mm=centre)))
+
+
+def _outline_disagreement(photos: Mapping[str, Any], index: Mapping[str, int], rotations: Mapping[str, float],
+                          passes: int) -> float:
+    """:func:`_disagreement` after ``passes`` rounds of the perspective correction done on the views' outline
+    points themselves (no primitives fitted: 0.1 s where the fitted rounds take ~1 s), for the search of the
+    camera's distance."""
+    def place(name: str, heights: tuple[np.ndarray, list[np.ndarray]] | None) -> tuple[np.ndarray, np.ndarray]:
+        outer, _ = _rings_mm(photos[name], index[name], heights)
+        ring = _to_part(outer, rotations[name], np.zeros(2))
+        lo, hi = ring.min(axis=0), ring.max(axis=0)
+        offset = -0.5 * (lo + hi)
+        if VIEW_AXES[name][1] == "z":
+            offset[1] = -lo[1]
+        return ring + offset, offset
+
+    state = {n: place(n, None) for n in photos}
+    for _ in range(passes):
+        # every 4th edge point (4 px apart) bounds the depths as well: each bound is the extreme over a window
+        # of ±2 % of the ring's extent
+        rings = {n: ring[::4] for n, (ring, _) in state.items()}
+        state = {n: place(n, _heights(n, photos[n], index[n], rotations[n], state[n][1], rings)[0]) for n in photos}
+    return _rings_disagreement({n: ring for n, (ring, _) in state.items()})
+
+
+#: without --calibration the camera's height above each view's reference is searched over these multiples of
+#: the one a 55° field of view gives (fields of view from about 90° down to 7°) ...
+_DISTANCE_FACTORS = (0.5, 8.0)
+#: ... on this many geometrically spaced factors, then refined to this relative step
+_DISTANCE_GRID, _DISTANCE_STEP = 9, 0.003
+
+
+def _camera_distance_from_views(photos: Mapping[str, Any], index: Mapping[str, int],
+                                rotations: Mapping[str, float], passes: int) -> tuple[float, float, float]:
+    """``(factor, disagreement at it, disagreement at factor 1)``: the multiple of the assumed camera heights
+    (one focal length for every view, the same camera) at which the perspective-corrected views agree best.
+
+    The views fix it: the top of a flange 45 mm above the top view's sticker reads ``45 / height`` too large,
+    and the front view, which sees that length in its own sticker's plane, says by how much. Where no view
+    sees a depth that matters (a flat plate, every edge in its reference's plane), any factor agrees alike
+    and the caller keeps 1.
+    """
+    from scipy.optimize import minimize_scalar
+
+    def score(log_factor: float) -> float:
+        factor = math.exp(log_factor)
+        return _outline_disagreement({n: _at_camera_height(p, factor) for n, p in photos.items()}, index, rotations,
+                                     passes)
+
+    grid = np.linspace(math.log(_DISTANCE_FACTORS[0]), math.log(_DISTANCE_FACTORS[1]), _DISTANCE_GRID)
+    scores = [score(g) for g in grid]
+    best = int(np.argmin(scores))
+    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, len(grid) - 1)]
+    refined = minimize_scalar(score, bounds=(lo, hi), method="bounded", options={"xatol": _DISTANCE_STEP})
+    log_factor, value = (float(refined.x), float(refined.fun)) if refined.fun < scores[best] else \
+        (float(grid[best]), float(scores[best]))
+    return math.exp(log_factor), value, score(0.0)
+
+
+def _hfov_deg(mapping: Any, width_px: int) -> float:
+    """Horizontal field of view (deg) of a ``width_px`` wide photo whose camera is where ``mapping`` puts it."""
+    above = float(mapping.camera_center_mm[2] - mapping.reference_height_mm)
+    focal_px = above / float(mapping.mm_per_px)
+    return math.degrees(2.0 * math.atan(0.5 * width_px / focal_px))
 
 
 def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: str | Path | None = None,
@@ -355,6 +484,26 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
     index = {n: int(np.argmax([o.area_mm2 for o in measured_photos[n].objects])) for n in names}
     state: dict[str, tuple[Any, float, np.ndarray]] = {
         n: _fit_view(n, measured_photos[n], index[n], None, tolerance_mm) for n in names}
+    camera_distance: dict[str, Any] = {"source": "calibration" if intrinsics is not None else "assumed"}
+    if intrinsics is None and passes:
+        # each view's mapping put its camera at the height a 55° field of view gives: search the one the views
+        # agree on (the flat fit above maps every point onto its reference's plane and does not depend on it)
+        factor, agreed, assumed = _camera_distance_from_views(
+            {n: measured_photos[n] for n in names}, index, {n: state[n][1] for n in names}, passes)
+        flat_outlines = _outline_disagreement({n: measured_photos[n] for n in names}, index,
+                                              {n: state[n][1] for n in names}, 0)
+        camera_distance.update(factor=factor, disagreement=agreed, disagreement_assumed=assumed,
+                               disagreement_flat=flat_outlines)
+        if agreed < _AGREED_SHARE * min(assumed, flat_outlines):
+            measured_photos = {n: _at_camera_height(p, factor) for n, p in measured_photos.items()}
+            camera_distance["source"] = "views"
+            top = measured_photos["top"]
+            hfov = _hfov_deg(top.reference.mapping, int(top.image.shape[1]))
+            camera_distance["hfov_deg"] = hfov
+            warnings = [w for w in warnings if not any(a in w for a in _ASSUMED_FOV)]
+            warnings.append(f"no --calibration: the camera's distance was taken from the views' agreement (as a "
+                            f"{hfov:.1f}° field of view, {factor:.2f} times as far as first assumed); lens "
+                            "distortion is not corrected")
     depth_range = {n: (0.0, 0.0) for n in names}
     heights: dict[str, Any] = {n: None for n in names}
     flat = state
@@ -422,7 +571,7 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
         progress(len(names) + 1, len(names) + 1)
     result = ReverseResult(views, solid, mesh, used, thickness if used == "extrude" else None, warnings)
     model = _model(result, photos, spec, calibration, mode, reason, extents, consistency, tolerance_mm, passes,
-                   time.perf_counter() - start)
+                   camera_distance, time.perf_counter() - start)
     return model, result
 
 
@@ -454,7 +603,7 @@ def _build_solid(views: Mapping[str, ViewResult], mode: str, thickness: float,
 
 def _model(result: ReverseResult, photos: Mapping[str, str | Path], spec: Any, calibration: Any, mode: str,
            reason: str, extents: Mapping[str, Any], consistency: list[dict[str, Any]], tolerance_mm: float | None,
-           passes: int, seconds: float) -> ReverseModel:
+           passes: int, camera_distance: dict[str, Any], seconds: float) -> ReverseModel:
     from asbuilt.report.provenance import provenance
 
     views_json: dict[str, Any] = {}
@@ -478,7 +627,7 @@ def _model(result: ReverseResult, photos: Mapping[str, str | Path], spec: Any, c
              "size_mm": (hi - lo).tolist(), "triangles": len(mesh.faces), "frame": "part: x, y on the table, z up"}
     method = {"mode": result.mode, "requested": mode, "reason": reason, "thickness_mm": result.thickness_mm,
               "thickness_from": [n for n in result.views if n != "top"] if result.mode == "extrude" else None,
-              "perspective_passes": passes}
+              "perspective_passes": passes, "camera_distance": camera_distance}
     options = {"reference": spec.kind, "reference_source": spec.source, "mode": mode, "tolerance_mm": tolerance_mm,
                "calibration": None if calibration is None else str(calibration), "passes": passes}
     inputs: dict[str, str | Path] = {f"image_{n}": Path(p) for n, p in photos.items()}

@@ -8,7 +8,8 @@ Kinds (:data:`DATASET_KINDS`):
     the part's dimensions and top profile, the camera.
 ``views``
     Front, top and side photos (narrow field of view, "orthographic-ish") of an L-bracket carrying a
-    red reference circle sticker on each of the three faces: ``front.jpg``, ``top.jpg``, ``side.jpg``.
+    red reference circle sticker on each of the three faces: ``front.jpg``, ``top.jpg``, ``side.jpg``,
+    taken with one camera whose intrinsics are in ``camera.json`` (for ``asbuilt reverse --calibration``).
 ``rgbd``
     An orbit of colour + depth frames around an L-bracket on a table: ``color_000.png`` and
     ``depth_000.png`` (uint16, ``depth_scale_mm`` per unit, 0 = invalid), ...
@@ -23,6 +24,7 @@ Every kind takes well under 10 s at its default size on a 2-core machine.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable
@@ -34,6 +36,7 @@ import numpy as np
 from asbuilt.errors import InputError, InvalidValueError
 from asbuilt.frames import Rigid3
 from asbuilt.geometry.camera import CameraIntrinsics
+from asbuilt.io import atomic_write_text
 from asbuilt.synth import markers as mk
 from asbuilt.synth import parts
 from asbuilt.synth.camera import PinholeCamera
@@ -170,8 +173,12 @@ def _views(outdir: Path, seed: int, size: tuple[int, int], frames: int | None, p
     views = fixed_views(target, 650.0, ("front", "top", "side"))
     frames_out, arrays = [], {}
     gen = np.random.default_rng([seed, 1])
+    # one camera takes the three photos; its intrinsics are written as `asbuilt calibrate camera` would
+    intrinsics = _intrinsics(size, 16.0, rng, strength=0.5)
+    camera_file = {"schema": "asbuilt.camera/1", "camera": intrinsics.to_dict(), "info": "the synthetic views' camera"}
+    atomic_write_text(outdir / "camera.json", json.dumps(camera_file, indent=2))
     for i, (name, cam_from_world) in enumerate(views.items()):
-        camera = PinholeCamera(_intrinsics(size, 16.0, rng, strength=0.5), cam_from_world)
+        camera = PinholeCamera(intrinsics, cam_from_world)
         render = render_photo(scene, camera, rng=gen, **options)
         image = _save(outdir / f"{name}.jpg", render.image, [_JPEG_QUALITY_FLAG, 92])
         frame, a = render.truth.to_json(f"{name}_")
