@@ -35,6 +35,17 @@ def test_layout_round_trip_and_validation() -> None:
         MatLayout.from_dict({"dictionary": "DICT_NOPE", "markers": []})
     with pytest.raises(InputError, match="corners_mm"):
         MatLayout.from_dict({"dictionary": "DICT_4X4_50", "markers": [{"id": 0, "corners_mm": [[0, 0]]}]})
+    square = [[0, 0], [30, 0], [30, 30], [0, 30]]
+    # each message names the field that is wrong (a bad id or a bad corner used to say "needs 'id' and 'corners_mm'")
+    for marker, message in (({"id": "a", "corners_mm": square}, r"markers\[0\]\.id: expected an integer 0\.\.49"),
+                            ({"id": 50, "corners_mm": square}, r"markers\[0\]\.id: .* got 50"),
+                            ({"id": 0, "corners_mm": [[0, 0], [30, 0], ["x", 30], [0, 30]]},
+                             r"markers\[0\]\.corners_mm: expected 4 \[x, y\] pairs of numbers"),
+                            ({"corners_mm": square}, r"markers\[0\] needs 'id' and 'corners_mm'")):
+        with pytest.raises(InputError, match=message):
+            MatLayout.from_dict({"dictionary": "DICT_4X4_50", "markers": [marker]})
+    integral = MatLayout.from_dict({"dictionary": "DICT_4X4_50", "markers": [{"id": 7.0, "corners_mm": square}]})
+    assert integral.ids == (7,)
 
 
 def test_mat_files_have_true_size() -> None:

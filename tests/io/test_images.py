@@ -134,6 +134,24 @@ def test_wrong_format(write_bytes: Writer) -> None:
         read_image(path)
 
 
+def test_floating_point_tiff_is_named_as_such(tmp_path: Path, rng: np.random.Generator) -> None:
+    """A 32-bit float TIFF (a depth or a processed photo) is an image, only not one photos are read from: the
+    message says so rather than "OpenCV cannot decode"; read as it is, it decodes."""
+    from PIL import Image
+
+    path = tmp_path / "float.tif"
+    Image.fromarray(rng.random((20, 30)).astype(np.float32), mode="F").save(path)
+    with pytest.raises(InputError, match=r"float\.tif: a 32-bit floating-point TIFF image") as info:
+        read_image(path)
+    assert "8- or 16-bit" in (info.value.hint or "")
+    assert read_image(path, mode="unchanged").dtype == np.float32
+
+
+def test_a_folder_is_no_image(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="is a folder, expected an image file"):
+        read_image(tmp_path)
+
+
 def test_unknown_extension_lists_supported(write_bytes: Writer, png_bytes: bytes) -> None:
     with pytest.raises(InputError, match="not a supported image format") as info:
         read_image(write_bytes("pic.gif", png_bytes))

@@ -113,6 +113,8 @@ def test_size_mismatch_and_bad_calibration_files(rig) -> None:  # type: ignore[n
     for key, value in (("info", "abc"), ("rms_px", {"camera": "abc"})):
         with pytest.raises(InputError, match="rms_px"):
             ProCamCalibration.from_dict({**calib.to_dict(), key: value})
+    with pytest.raises(CalibrationError, match="no depth can be triangulated"):  # exit 8, not 9 at triangulation
+        ProCamCalibration.from_dict({**calib.to_dict(), "projector_from_camera": np.eye(4).tolist()})
 
 
 @pytest.mark.parametrize("axes", [("x", "y"), ("x",)])

@@ -53,14 +53,23 @@ class MatLayout:
         if not isinstance(markers, list) or not markers:
             raise InputError(f"{source}: 'markers' must be a non-empty list")
         ids, corners = [], []
+        count = int(aruco_dictionary(name).bytesList.shape[0])
         for i, m in enumerate(markers):
+            if not isinstance(m, dict) or "id" not in m or "corners_mm" not in m:
+                raise InputError(f"{source}: markers[{i}] needs 'id' and 'corners_mm'")
+            marker_id = m["id"]
+            if isinstance(marker_id, float) and marker_id.is_integer():  # another tool's JSON may write 3.0
+                marker_id = int(marker_id)
+            if isinstance(marker_id, bool) or not isinstance(marker_id, int) or not 0 <= marker_id < count:
+                raise InputError(f"{source}: markers[{i}].id: expected an integer 0..{count - 1} of {name}, got "
+                                 f"{marker_id!r}")
             try:
-                ids.append(int(m["id"]))
                 c = np.asarray(m["corners_mm"], dtype=np.float64)
-            except (KeyError, TypeError, ValueError):
-                raise InputError(f"{source}: markers[{i}] needs 'id' and 'corners_mm'") from None
+            except (TypeError, ValueError):
+                raise InputError(f"{source}: markers[{i}].corners_mm: expected 4 [x, y] pairs of numbers") from None
             if c.shape != (4, 2) or not np.isfinite(c).all():
                 raise InputError(f"{source}: markers[{i}].corners_mm: expected 4 finite [x, y] pairs, got {c.shape}")
+            ids.append(marker_id)
             corners.append(c)
         if len(set(ids)) != len(ids):
             raise InputError(f"{source}: marker ids must be distinct, got {ids}")

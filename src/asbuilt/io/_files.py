@@ -62,7 +62,7 @@ def input_file(path: PathLike, what: str) -> Path:
     except OSError as exc:
         raise InputError(f"{p}: cannot access the file ({exc.strerror})") from None
     if p.is_dir():
-        raise InputError(f"{p}: is a folder, expected a {what} file")
+        raise InputError(f"{p}: is a folder, expected {'an' if what[:1] in 'aeiou' else 'a'} {what} file")
     if st.st_size == 0:
         raise InputError(
             f"{p.name}: the file is empty (0 bytes)",

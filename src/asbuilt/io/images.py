@@ -96,7 +96,7 @@ def read_image(path: PathLike, *, mode: ImageMode = "color") -> np.ndarray:
 
     try:
         with Image.open(io.BytesIO(data)) as im:
-            kind = im.format
+            kind, pixel_mode = im.format, im.mode
             orientation = int(im.getexif().get(_EXIF_ORIENTATION, 1) or 1)
             im.load()  # decodes everything: raises on truncated or corrupt data
     except UnidentifiedImageError:
@@ -111,6 +111,10 @@ def read_image(path: PathLike, *, mode: ImageMode = "color") -> np.ndarray:
             hint="copy or export the image again",
         ) from None
 
+    if mode != "unchanged" and pixel_mode in _WIDE_PIXEL_MODES:
+        # OpenCV's colour and grey decoders refuse these (with a warning of their own on stderr)
+        raise InputError(f"{p.name}: a {_WIDE_PIXEL_MODES[pixel_mode]} {kind} image; photos are read as 8- or "
+                         "16-bit integers", hint="save it as an 8- or 16-bit PNG or TIFF")
     pixels = _opencv_decode(p, data, mode)
     if pixels is None:
         raise InputError(f"{p.name}: OpenCV cannot decode this {kind} image", hint="convert it to PNG")
@@ -120,6 +124,8 @@ def read_image(path: PathLike, *, mode: ImageMode = "color") -> np.ndarray:
 
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+#: Pillow's modes of 32-bit pixels, which OpenCV decodes as they are but not to colour or grey
+_WIDE_PIXEL_MODES = {"F": "32-bit floating-point", "I": "32-bit integer"}
 
 
 def _decode_png(p: Path, data: bytes, mode: ImageMode) -> np.ndarray:

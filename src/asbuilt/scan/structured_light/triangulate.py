@@ -45,6 +45,7 @@ CALIBRATION_SCHEMA = "asbuilt.sl.calibration/1"
 _POINTS_PER_THREAD = 100_000  # below this a thread of its own for undistortion does not pay
 _CHUNK = 1 << 15  # pixels triangulated at a time: ~20 float64 temporaries of 256 kB stay in the L2 cache
 _BAND_ROWS = 32  # camera rows filtered at a time
+_MIN_BASELINE_MM = 1e-3  # a calibration whose projector lies closer to the camera's centre has no baseline
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,6 +97,10 @@ class ProCamCalibration:
                              "(as written by `asbuilt sl calibrate`)") from None
         except (InvalidValueError, ValueError, TypeError) as exc:
             raise InputError(f"{where}: {exc}") from None
+        if not float(np.linalg.norm(pose.translation_mm)) > _MIN_BASELINE_MM:
+            raise CalibrationError(f"{where}: the projector's centre is the camera's (a baseline of "
+                                   f"{np.linalg.norm(pose.translation_mm):.3g} mm): no depth can be triangulated",
+                                   hint="calibrate the projector and camera again (`asbuilt sl calibrate`)")
         rms, info = data.get("rms_px", {}), data.get("info", {})
         if not isinstance(rms, dict) or not isinstance(info, dict):
             raise InputError(f"{where}: 'rms_px' and 'info' must be JSON objects", hint="as written by "
