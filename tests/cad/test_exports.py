@@ -86,6 +86,23 @@ def test_svg_and_macros_mention_every_primitive() -> None:
     assert cat.count("CreateLine") == 4 and cat.count("CreateCircle(") == 2 and "AddNewPad(sketch1, 5.000000)" in cat
 
 
+def test_svg_frames_the_profile_not_the_circles_of_its_arcs() -> None:
+    """A long edge fitted as a shallow arc (radius 1 m, 0.3 mm of sagitta over 50 mm): the drawing's box is the
+    profile's, with its margin (the arc's whole circle made the drawing 2 m wide and the part a speck)."""
+    import re
+
+    radius, half = 1000.0, 25.0
+    sweep = 2.0 * math.asin(half / radius)
+    centre = np.array([0.0, 30.0 - math.sqrt(radius**2 - half**2)])  # chord from (25, 30) to (-25, 30)
+    outline = [Line2D(np.array([-25.0, 0.0]), np.array([25.0, 0.0])),
+               Line2D(np.array([25.0, 0.0]), np.array([25.0, 30.0])),
+               Arc2D(centre, radius, math.pi / 2 - sweep / 2, sweep),
+               Line2D(np.array([-25.0, 30.0]), np.array([-25.0, 0.0]))]
+    box = [float(v) for v in re.search(r'viewBox="([^"]+)"', svg_text([(outline, [])])).group(1).split()]
+    np.testing.assert_allclose(box, [-30.0, -5.0, 60.0, 30.0 + radius - math.sqrt(radius**2 - half**2) + 10.0],
+                               atol=1e-3)
+
+
 def test_silhouette_intersection_of_an_l_bracket() -> None:
     # front view (x, z): an L; top view (x, y): the 60 x 40 rectangle -> the L-bracket solid
     L = [np.array(p, float) for p in ([-30, -22.5], [30, -22.5], [30, -16.5], [-24, -16.5], [-24, 22.5], [-30, 22.5])]

@@ -88,10 +88,12 @@ def svg_text(parts: Loops, *, margin_mm: float = 5.0) -> str:
             for p in loop:
                 if isinstance(p, Circle2D):
                     points += [p.center_mm - p.radius_mm, p.center_mm + p.radius_mm]
+                elif isinstance(p, Arc2D):
+                    # the arc's own points, not its circle's box: a shallow arc of a long, slightly bowed edge
+                    # has a radius of metres (the box of its circle made a drawing of the part a speck)
+                    points += [p.point_at(a) for a in p.start_angle_rad + np.linspace(0.0, p.sweep_rad, 65)]
                 else:
                     points += [p.start_mm, p.end_mm]
-                    if isinstance(p, Arc2D):
-                        points += [p.center_mm - p.radius_mm, p.center_mm + p.radius_mm]
     pts = np.array(points) if points else np.zeros((1, 2))
     lo, hi = pts.min(axis=0) - margin_mm, pts.max(axis=0) + margin_mm
     w, h = hi - lo
