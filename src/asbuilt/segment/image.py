@@ -398,7 +398,8 @@ def _apart_from_part(regions: np.ndarray, fg: np.ndarray, chroma: np.ndarray, br
     :func:`_seen_through` in specks, and 27 false 1-6 mm holes opened in 12 views of six seeds. Those specks'
     means lie 2.3-9.4 deviations from the part's colour and are as bright as the face around them; the
     table seen through the holes of the benchmark photos (``benchmarks/measure_bench.py``) lies 12 or more
-    off in colour, and white paper seen through a grey plate's holes (4.6-5.1 off in colour) is far brighter.
+    off in colour, and white paper seen through a grey plate's holes (``tests/segment/test_image.py``'s photo,
+    whole-image GrabCut) 4.6-5.1 in colour and 12-15 in brightness.
     A 27 px speck of the seed-0 side view that is darker or brighter than the face (2.0 off in colour, 7.1
     in brightness) stays.
     """
