@@ -161,7 +161,8 @@ def reverse_command(
         str | None, typer.Option("--reference-color", help="Sticker colour: red, green, blue, ..., #rrggbb.")
     ] = None,
     calibration: Annotated[
-        Path | None, typer.Option("--calibration", help="camera.json from `asbuilt calibrate camera`.")
+        Path | None, typer.Option("--calibration", help="camera.json from `asbuilt calibrate camera` (without it "
+                                  "the camera's distance is found from the views' agreement).")
     ] = None,
     mode: Annotated[
         str, typer.Option("--mode", help="auto, extrude (uniform section: top profile x thickness) or intersect "
