@@ -61,9 +61,9 @@ def _rebuild(folder: Path, run: str) -> dict[str, Any]:
 def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for run in RUNS:
-        done = [r for r in rows if r["run"] == run and "failed" not in r]
-        out[run] = {"runs": sum(r["run"] == run for r in rows), "failed": sum(r["run"] == run and "failed" in r
-                                                                              for r in rows)}
+        runs = [r for r in rows if r["run"] == run]
+        done = [r for r in runs if "failed" not in r]
+        out[run] = {"runs": len(runs), "failed": len(runs) - len(done)}
         if done:
             out[run].update(
                 median_worst_size_pct=100 * statistics.median(r["worst_size_rel"] for r in done),

@@ -46,14 +46,13 @@ class MatLayout:
         if not isinstance(name, str):
             raise InputError(f"{source}: 'dictionary' must be a cv2.aruco name such as DICT_4X4_50")
         try:
-            aruco_dictionary(name)
+            count = int(aruco_dictionary(name).bytesList.shape[0])  # the dictionary's markers: ids 0..count-1
         except InvalidValueError as exc:
             raise InputError(f"{source}: {exc.message}", hint=exc.hint) from None
         markers = data.get("markers")
         if not isinstance(markers, list) or not markers:
             raise InputError(f"{source}: 'markers' must be a non-empty list")
         ids, corners = [], []
-        count = int(aruco_dictionary(name).bytesList.shape[0])
         for i, m in enumerate(markers):
             if not isinstance(m, dict) or "id" not in m or "corners_mm" not in m:
                 raise InputError(f"{source}: markers[{i}] needs 'id' and 'corners_mm'")

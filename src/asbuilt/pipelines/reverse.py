@@ -164,12 +164,14 @@ def _fit_view(name: str, photo: Any, index: int, heights: tuple[np.ndarray, list
     part_holes = [HoleEdge(_to_part(h, rotation, offset)) for h in holes]
     part = measure_profile(_to_part(outer, rotation, offset), part_holes, tolerance_mm=tolerance_mm,
                            scale_rel_uncertainty=rel, pixel_mm=mapping.mm_per_px)
-    fitted = _polygon_ring(part)
-    if heights is not None and _untangled(fitted) is not fitted:
-        # the primitives fitted on either side of such a place can cross all the same: fitted again on the
-        # outline of the crossed one's largest region
-        part = measure_profile(_untangled(fitted), part_holes, tolerance_mm=tolerance_mm,
-                               scale_rel_uncertainty=rel, pixel_mm=mapping.mm_per_px)
+    if heights is not None:
+        fitted = _polygon_ring(part)
+        untangled = _untangled(fitted)
+        if untangled is not fitted:
+            # the primitives fitted on either side of such a place can cross all the same: fitted again on the
+            # outline of the crossed one's largest region
+            part = measure_profile(untangled, part_holes, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
+                                   pixel_mm=mapping.mm_per_px)
     return part, rotation, offset
 
 
@@ -488,10 +490,9 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
     if intrinsics is None and passes:
         # each view's mapping put its camera at the height a 55° field of view gives: search the one the views
         # agree on (the flat fit above maps every point onto its reference's plane and does not depend on it)
-        factor, agreed, assumed = _camera_distance_from_views(
-            {n: measured_photos[n] for n in names}, index, {n: state[n][1] for n in names}, passes)
-        flat_outlines = _outline_disagreement({n: measured_photos[n] for n in names}, index,
-                                              {n: state[n][1] for n in names}, 0)
+        rotations = {n: state[n][1] for n in names}
+        factor, agreed, assumed = _camera_distance_from_views(measured_photos, index, rotations, passes)
+        flat_outlines = _outline_disagreement(measured_photos, index, rotations, 0)
         camera_distance.update(factor=factor, disagreement=agreed, disagreement_assumed=assumed,
                                disagreement_flat=flat_outlines)
         if agreed < _AGREED_SHARE * min(assumed, flat_outlines):
