@@ -33,9 +33,10 @@ def _face(origin: tuple[float, float, float], x_axis: tuple[float, float, float]
     return Rigid3(np.column_stack([x, np.cross(z, x), z]), np.asarray(origin, float))
 
 
-def _render_views(folder: Path, kind: str, seed: int) -> tuple[dict[str, Path], Any]:
+def _render_views(folder: Path, kind: str, seed: int, turn_deg: float = 0.0) -> tuple[dict[str, Path], Any]:
     """Photos of ``kind`` ("bracket" or "plate") from the front, top and side, a 6 mm red sticker on the face
-    each camera sees, a light beside each camera (as a flash), a table and a grey backdrop."""
+    each camera sees, a light beside each camera (as a flash), a table and a grey backdrop; the part turned by
+    ``turn_deg`` about the vertical to the cameras."""
     import cv2
 
     from asbuilt.frames import Rigid3
@@ -75,7 +76,9 @@ def _render_views(folder: Path, kind: str, seed: int) -> tuple[dict[str, Path], 
     photos = {}
     for name, pose in fixed_views([0.0, 0.0, centre_z], 650.0).items():
         camera = PinholeCamera(intrinsics, pose)
-        scene = Scene((SceneObject.from_part(part, Rigid3.identity(), material=metal, object_id=1),), table=table,
+        c, s = math.cos(math.radians(turn_deg)), math.sin(math.radians(turn_deg))
+        turned = Rigid3(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.zeros(3))
+        scene = Scene((SceneObject.from_part(part, turned, material=metal, object_id=1),), table=table,
                       markers=stickers, ambient=0.4, background_rgb=np.array([0.85, 0.85, 0.85]),
                       lights=(PointLight(camera.center_world_mm + 5.0, 0.6),))
         image = render_photo(scene, camera, supersample=3, blur_sigma_px=0.6, noise=SensorNoise(3000.0, 4.0),
@@ -200,6 +203,7 @@ def test_plate_uniform_section_extruded(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("make", "code", "message"), [
     ("no_front", InputError.exit_code, "--front"),
     ("bad_mode", InputError.exit_code, "--mode"),
+    ("bad_cameras", InputError.exit_code, "--cameras"),
     ("no_sticker", DetectionError.exit_code, "circular reference sticker"),
     ("corrupt", InputError.exit_code, "top.png"),
     ("same_photo", InputError.exit_code, "same photo"),
@@ -215,6 +219,8 @@ def test_bad_inputs(bracket: tuple[Path, dict[str, Path], Any, Path, int], tmp_p
         views = ["--top", str(top)]
     elif make == "bad_mode":
         views = ["--top", str(top), "--front", str(front), "--mode", "loft"]
+    elif make == "bad_cameras":
+        views = ["--top", str(top), "--front", str(front), "--cameras", "tripod"]
     elif make == "same_photo":
         views = ["--top", str(top), "--front", str(top)]
     elif make == "no_sticker":
@@ -249,6 +255,31 @@ def test_uncalibrated_views_find_the_camera_distance(
     dims = part.dimensions
     np.testing.assert_allclose(model.solid["size_mm"], [dims["length_mm"], dims["width_mm"], dims["height_mm"]],
                                rtol=REL_SIZE)
+
+
+def test_a_part_turned_to_the_rig_is_rebuilt_with_its_cameras_placed_for_the_turn(tmp_path: Path) -> None:
+    """A part turned by 1.5° to cameras mounted square to each other: the front and side cameras stand 17 mm
+    aside of where a sticker's mapping puts them (square in front of its face). Placed for the turn the top view
+    shows, the views agree and the solid has the part's sizes; taken as hand-held (the old behaviour), the
+    flange's perspective correction moves it sideways and the sizes are off by percents."""
+    from asbuilt.pipelines.measure import ReferenceSpec
+    from asbuilt.pipelines.reverse import reverse_views
+
+    photos, part = _render_views(tmp_path, "bracket", 5, turn_deg=1.5)
+    spec = ReferenceSpec("circle", diameter_mm=6.0, source="circle:6")
+    dims = part.dimensions
+    truth = np.array([dims["length_mm"], dims["width_mm"], dims["height_mm"]])
+    rig, _ = reverse_views(photos, spec, calibration=tmp_path / "camera.json")
+    assert rig.method["part_turn"]["yaw_deg"] == pytest.approx(1.5, abs=0.1)
+    assert any("turned by 1.5° to the cameras" in w for w in rig.warnings)
+    np.testing.assert_allclose(rig.solid["size_mm"], truth, rtol=REL_SIZE)
+    assert rig.solid["volume_mm3"] == pytest.approx(dims["volume_mm3"], rel=REL_VOLUME)
+    assert max(c["relative"] for c in rig.consistency) < 0.01
+    # measured: the views disagree by 0.7 % (rig) and 2.5 % (hand-held); the volume is 0.2 % and 4.8 % off
+    handheld, _ = reverse_views(photos, spec, calibration=tmp_path / "camera.json", cameras="handheld")
+    assert handheld.method["part_turn"]["yaw_deg"] == 0.0
+    assert max(c["relative"] for c in handheld.consistency) > 2.0 * max(c["relative"] for c in rig.consistency)
+    assert abs(handheld.solid["volume_mm3"] / dims["volume_mm3"] - 1.0) > REL_VOLUME
 
 
 def test_a_crossed_outline_is_untangled() -> None:

@@ -171,17 +171,23 @@ def reverse_command(
     tolerance: Annotated[
         float | None, typer.Option("--tolerance", help="Chord tolerance of the fitted primitives, mm.")
     ] = None,
+    cameras: Annotated[
+        str, typer.Option("--cameras", help="rig (mounted square to each other: a part turned in the top view is "
+                                            "turned to the others) or handheld (the top photo's turn is its own).")
+    ] = "rig",
     out: Annotated[Path, typer.Option("--out", help="Run folder (replaced when the run succeeds).")] = Path("reverse"),
     json_output: Annotated[bool, typer.Option("--json", help="Print reverse.json on stdout.")] = False,
 ) -> None:
     """Rebuild a part from its top and front (+ side) photos: part.step, part.stl, reverse.json, report."""
     from asbuilt.io.rundir import check_output_dir, staged_output_dir
     from asbuilt.pipelines.measure import parse_reference
-    from asbuilt.pipelines.reverse import MODES, reverse_views, write_reverse
+    from asbuilt.pipelines.reverse import CAMERAS, MODES, reverse_views, write_reverse
 
     _console.set_json_mode(json_output)
     if mode not in MODES:
         raise InputError(f"--mode {mode!r}: use one of {', '.join(MODES)}")
+    if cameras not in CAMERAS:
+        raise InputError(f"--cameras {cameras!r}: use one of {', '.join(CAMERAS)}")
     if front is None and side is None:
         raise InputError("reverse needs --front or --side besides --top", hint="give --front (and --side)")
     check_output_dir(out, [top, front, side, calibration, markers])
@@ -194,7 +200,7 @@ def reverse_command(
                          hint="give each of --top, --front and --side its own photo")
     with _console.progress("reverse engineering") as progress:
         model, result = reverse_views(photos, spec, calibration=calibration, mode=mode, tolerance_mm=tolerance,
-                                      progress=progress)
+                                      cameras=cameras, progress=progress)
     with staged_output_dir(out) as staging:
         write_reverse(staging, model, result)
     for warning in model.warnings:

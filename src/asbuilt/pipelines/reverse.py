@@ -16,7 +16,11 @@ mapped onto that plane instead of the reference's (:meth:`PlaneMapping.to_plane`
 Views and depths are solved alternately a few times (``passes``); the largest correction per view
 is reported. The correction needs each camera's distance: from ``--calibration`` (the focal length), or
 without it from the focal length, one for every view, at which the corrected views agree best on the sizes
-they share (:func:`_camera_distance_from_views`, searched on the outline points without fitting).
+they share (:func:`_camera_distance_from_views`, searched on the outline points without fitting). It also
+needs where each camera stands beside its sticker: a sticker's mapping puts it square in front of the
+sticker's face. With cameras mounted square to each other (``cameras="rig"``, the source's three cameras on
+three axes) a part turned by a degree in the top view is turned so to the front and side cameras too, and
+their faces with it: those cameras are placed for the turn (:func:`_placed_camera`).
 
 **The solid.** For a uniform cross-section (the source's case: the front and side silhouettes are
 rectangles without holes) the top profile, holes included, is extruded by the thickness the other
@@ -42,10 +46,12 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from asbuilt.errors import InputError, ReconstructionError
 
-__all__ = ["MODES", "VIEW_AXES", "ReverseModel", "ReverseResult", "ViewResult", "reverse_views", "write_reverse"]
+__all__ = ["CAMERAS", "MODES", "VIEW_AXES", "ReverseModel", "ReverseResult", "ViewResult", "reverse_views",
+           "write_reverse"]
 
 SCHEMA = "asbuilt.reverse/1"
 MODES = ("auto", "extrude", "intersect")
+CAMERAS = ("rig", "handheld")
 # view: (image right, image up, viewing axis, sign of the viewing axis towards the camera)
 VIEW_AXES: dict[str, tuple[str, str, str, float]] = {
     "top": ("x", "y", "z", 1.0), "front": ("x", "z", "y", -1.0), "side": ("y", "z", "x", 1.0)}
@@ -169,9 +175,11 @@ def _fit_view(name: str, photo: Any, index: int, heights: tuple[np.ndarray, list
         untangled = _untangled(fitted)
         if untangled is not fitted:
             # the primitives fitted on either side of such a place can cross all the same: fitted again on the
-            # outline of the crossed one's largest region
-            part = measure_profile(untangled, part_holes, tolerance_mm=tolerance_mm, scale_rel_uncertainty=rel,
-                                   pixel_mm=mapping.mm_per_px)
+            # outline of the crossed one's largest region (its corners; as dense as the pixels, as the fit expects)
+            from asbuilt.profile.outline import resample_closed
+
+            part = measure_profile(resample_closed(untangled, mapping.mm_per_px), part_holes, tolerance_mm=tolerance_mm,
+                                   scale_rel_uncertainty=rel, pixel_mm=mapping.mm_per_px)
     return part, rotation, offset
 
 
@@ -362,12 +370,24 @@ def _rings_disagreement(rings: Mapping[str, np.ndarray]) -> float:
     return worst
 
 
-def _at_camera_height(photo: Any, factor: float) -> Any:
+def _placed_camera(photo: Any, name: str, factor: float, yaw_deg: float, rotation_deg: float) -> Any:
     """``photo`` (a :class:`PhotoMeasurement`) with its camera ``factor`` times as high above its reference plane
-    (the camera of a focal length ``factor`` times the one its mapping assumed)."""
+    (the camera of a focal length ``factor`` times the one its mapping assumed) and, for a front or side view of
+    a part turned by ``yaw_deg`` on the table (to the cameras), moved along its face to where it stands.
+
+    A sticker's mapping puts the camera square in front of the sticker's face, above the principal point: a
+    face turned by a degree looks no different. Its camera then stands ``height x sin(yaw)`` aside, along the
+    face (11 mm at 650 mm and 1°), and the perspective correction would move every silhouette point on
+    another depth than its reference's sideways by ``depth / height`` of that. ``rotation_deg`` is the
+    view's straightening (its mat frame to part axes, :class:`ViewResult`).
+    """
     mapping = photo.reference.mapping
     centre = np.array(mapping.camera_center_mm, dtype=np.float64)
-    centre[2] = mapping.reference_height_mm + factor * (centre[2] - mapping.reference_height_mm)
+    above = factor * (centre[2] - mapping.reference_height_mm)
+    centre[2] = mapping.reference_height_mm + above
+    if name != "top" and yaw_deg:
+        # the camera of either view is at -height x sin(yaw) along the view's first (image-right) part axis
+        centre[:2] += _rot(rotation_deg) @ np.array([-above * math.sin(math.radians(yaw_deg)), 0.0])
     return replace(photo, reference=replace(photo.reference, mapping=replace(mapping, camera_center_mm=centre)))
 
 
@@ -402,21 +422,23 @@ _DISTANCE_GRID, _DISTANCE_STEP = 9, 0.003
 
 
 def _camera_distance_from_views(photos: Mapping[str, Any], index: Mapping[str, int],
-                                rotations: Mapping[str, float], passes: int) -> tuple[float, float, float]:
+                                rotations: Mapping[str, float], passes: int, yaw_deg: float = 0.0
+                                ) -> tuple[float, float, float]:
     """``(factor, disagreement at it, disagreement at factor 1)``: the multiple of the assumed camera heights
     (one focal length for every view, the same camera) at which the perspective-corrected views agree best.
 
     The views fix it: the top of a flange 45 mm above the top view's sticker reads ``45 / height`` too large,
     and the front view, which sees that length in its own sticker's plane, says by how much. Where no view
     sees a depth that matters (a flat plate, every edge in its reference's plane), any factor agrees alike
-    and the caller keeps 1.
+    and the caller keeps 1. The front and side cameras are placed for a part turned by ``yaw_deg``
+    (:func:`_placed_camera`) at every factor.
     """
     from scipy.optimize import minimize_scalar
 
     def score(log_factor: float) -> float:
         factor = math.exp(log_factor)
-        return _outline_disagreement({n: _at_camera_height(p, factor) for n, p in photos.items()}, index, rotations,
-                                     passes)
+        placed = {n: _placed_camera(p, n, factor, yaw_deg, rotations[n]) for n, p in photos.items()}
+        return _outline_disagreement(placed, index, rotations, passes)
 
     grid = np.linspace(math.log(_DISTANCE_FACTORS[0]), math.log(_DISTANCE_FACTORS[1]), _DISTANCE_GRID)
     scores = [score(g) for g in grid]
@@ -437,7 +459,7 @@ def _hfov_deg(mapping: Any, width_px: int) -> float:
 
 def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: str | Path | None = None,
                   mode: str = "auto", tolerance_mm: float | None = None, passes: int = 3,
-                  roi: tuple[int, int, int, int] | None = None,
+                  roi: tuple[int, int, int, int] | None = None, cameras: str = "rig",
                   progress: Callable[[int, int], None] | None = None) -> tuple[ReverseModel, ReverseResult]:
     """Measure the views of one part and build its solid (see the module notes).
 
@@ -450,6 +472,10 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
     mode : ``auto`` | ``extrude`` | ``intersect``
     passes : int
         Rounds of the perspective correction (0 = every silhouette in its reference's plane).
+    cameras : ``rig`` | ``handheld``
+        ``rig``: the cameras stand square to each other (three cameras on three axes, as in the source), so a
+        part turned in the top view is turned by as much to the front and side cameras, which are placed for
+        it (:func:`_placed_camera`). ``handheld``: the top view's turn is its camera's own.
 
     Raises
     ------
@@ -470,6 +496,8 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
         raise InputError(f"--mode {mode!r}: use one of {', '.join(MODES)}")
     if passes < 0:
         raise InputError(f"passes must be >= 0, got {passes}")
+    if cameras not in CAMERAS:
+        raise InputError(f"--cameras {cameras!r}: use one of {', '.join(CAMERAS)}")
     start = time.perf_counter()
     intrinsics = read_calibration(calibration)
     names = [n for n in VIEW_AXES if n in photos]
@@ -487,16 +515,21 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
     state: dict[str, tuple[Any, float, np.ndarray]] = {
         n: _fit_view(n, measured_photos[n], index[n], None, tolerance_mm) for n in names}
     camera_distance: dict[str, Any] = {"source": "calibration" if intrinsics is not None else "assumed"}
+    rotations = {n: state[n][1] for n in names}
+    # cameras mounted square to each other (the source's rig): the top view's turn is the part's on the table, and
+    # the front and side cameras see it turned by as much; a hand-held top camera's turn is its own
+    yaw = rotations["top"] if cameras == "rig" and passes else 0.0
+    if intrinsics is not None and yaw:
+        measured_photos = {n: _placed_camera(p, n, 1.0, yaw, rotations[n]) for n, p in measured_photos.items()}
     if intrinsics is None and passes:
         # each view's mapping put its camera at the height a 55° field of view gives: search the one the views
         # agree on (the flat fit above maps every point onto its reference's plane and does not depend on it)
-        rotations = {n: state[n][1] for n in names}
-        factor, agreed, assumed = _camera_distance_from_views(measured_photos, index, rotations, passes)
+        factor, agreed, assumed = _camera_distance_from_views(measured_photos, index, rotations, passes, yaw)
         flat_outlines = _outline_disagreement(measured_photos, index, rotations, 0)
         camera_distance.update(factor=factor, disagreement=agreed, disagreement_assumed=assumed,
                                disagreement_flat=flat_outlines)
         if agreed < _AGREED_SHARE * min(assumed, flat_outlines):
-            measured_photos = {n: _at_camera_height(p, factor) for n, p in measured_photos.items()}
+            measured_photos = {n: _placed_camera(p, n, factor, yaw, rotations[n]) for n, p in measured_photos.items()}
             camera_distance["source"] = "views"
             top = measured_photos["top"]
             hfov = _hfov_deg(top.reference.mapping, int(top.image.shape[1]))
@@ -505,6 +538,9 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
             warnings.append(f"no --calibration: the camera's distance was taken from the views' agreement (as a "
                             f"{hfov:.1f}° field of view, {factor:.2f} times as far as first assumed); lens "
                             "distortion is not corrected")
+        else:
+            yaw = 0.0  # the cameras stay where the assumed field of view puts them
+    part_turn = {"cameras": cameras, "top_view_deg": rotations["top"], "yaw_deg": yaw}
     depth_range = {n: (0.0, 0.0) for n in names}
     heights: dict[str, Any] = {n: None for n in names}
     flat = state
@@ -538,7 +574,12 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
             correction, dropped = float(np.max(np.linalg.norm(moved, axis=1), initial=0.0)), int((~ok).sum())
         views[n] = ViewResult(n, measured_photos[n], index[n], obj, rotation, offset, correction, depth_range[n],
                               dropped)
-        if abs(rotation) > 1.0:
+        if abs(rotation) > 1.0 and n == "top" and yaw:
+            warnings.append(f"the part is turned by {rotation:.1f}° to the cameras (seen in the top view): the front "
+                            "and side cameras were placed for it, but their silhouettes of a turned part are a little "
+                            "wider: align the part with the cameras (or pass --cameras handheld if the top photo "
+                            "was turned, not the part)")
+        elif abs(rotation) > 1.0:
             warnings.append(f"{n} view: the part is turned by {rotation:.1f}° in the photo; it was straightened, "
                             "but the other views see it turned: align the part with the cameras")
     extents = {n: _extents(views[n].measured, n) for n in names}
@@ -572,7 +613,7 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
         progress(len(names) + 1, len(names) + 1)
     result = ReverseResult(views, solid, mesh, used, thickness if used == "extrude" else None, warnings)
     model = _model(result, photos, spec, calibration, mode, reason, extents, consistency, tolerance_mm, passes,
-                   camera_distance, time.perf_counter() - start)
+                   {"camera_distance": camera_distance, "part_turn": part_turn}, time.perf_counter() - start)
     return model, result
 
 
@@ -604,7 +645,7 @@ def _build_solid(views: Mapping[str, ViewResult], mode: str, thickness: float,
 
 def _model(result: ReverseResult, photos: Mapping[str, str | Path], spec: Any, calibration: Any, mode: str,
            reason: str, extents: Mapping[str, Any], consistency: list[dict[str, Any]], tolerance_mm: float | None,
-           passes: int, camera_distance: dict[str, Any], seconds: float) -> ReverseModel:
+           passes: int, cameras: dict[str, Any], seconds: float) -> ReverseModel:
     from asbuilt.report.provenance import provenance
 
     views_json: dict[str, Any] = {}
@@ -628,7 +669,7 @@ def _model(result: ReverseResult, photos: Mapping[str, str | Path], spec: Any, c
              "size_mm": (hi - lo).tolist(), "triangles": len(mesh.faces), "frame": "part: x, y on the table, z up"}
     method = {"mode": result.mode, "requested": mode, "reason": reason, "thickness_mm": result.thickness_mm,
               "thickness_from": [n for n in result.views if n != "top"] if result.mode == "extrude" else None,
-              "perspective_passes": passes, "camera_distance": camera_distance}
+              "perspective_passes": passes, **cameras}
     options = {"reference": spec.kind, "reference_source": spec.source, "mode": mode, "tolerance_mm": tolerance_mm,
                "calibration": None if calibration is None else str(calibration), "passes": passes}
     inputs: dict[str, str | Path] = {f"image_{n}": Path(p) for n, p in photos.items()}

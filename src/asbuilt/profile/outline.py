@@ -149,7 +149,8 @@ def _smooth_closed(points: np.ndarray, sigma: float) -> np.ndarray:
     return np.column_stack([np.convolve(padded[:, i], k, mode="valid") for i in range(2)])
 
 
-def _resample_closed(points: np.ndarray, spacing: float) -> np.ndarray:
+def resample_closed(points: np.ndarray, spacing: float) -> np.ndarray:
+    """A closed ring (N, 2) resampled at about ``spacing`` along it (at least 8 points), from its first point."""
     ring = np.vstack([points, points[:1]])
     seg = np.linalg.norm(np.diff(ring, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
@@ -748,7 +749,7 @@ def _oriented_ring(contour_px: np.ndarray, spacing_px: float, smooth_px: float, 
     outwards onto the region's edge: ``(points (M, 2), outward unit normals (M, 2))``."""
     c = np.asarray(contour_px, dtype=np.float64).reshape(-1, 2)
     sm = _smooth_closed(c, smooth_px)
-    pts = _resample_closed(sm, spacing_px)
+    pts = resample_closed(sm, spacing_px)
     pts = _smooth_closed(pts, 1.0)
     nrm = _normals(pts)
     if inside_mask is not None:
