@@ -378,14 +378,15 @@ def _placed_camera(photo: Any, name: str, factor: float, yaw_deg: float, rotatio
     A sticker's mapping puts the camera square in front of the sticker's face, above the principal point: a
     face turned by a degree looks no different. Its camera then stands ``height x sin(yaw)`` aside, along the
     face (11 mm at 650 mm and 1°), and the perspective correction would move every silhouette point on
-    another depth than its reference's sideways by ``depth / height`` of that. ``rotation_deg`` is the
+    another depth than its reference's sideways by ``depth / height`` of that. A mat's or board's mapping
+    (rectified) sees its plane turned and places its camera itself: it is not moved. ``rotation_deg`` is the
     view's straightening (its mat frame to part axes, :class:`ViewResult`).
     """
     mapping = photo.reference.mapping
     centre = np.array(mapping.camera_center_mm, dtype=np.float64)
     above = factor * (centre[2] - mapping.reference_height_mm)
     centre[2] = mapping.reference_height_mm + above
-    if name != "top" and yaw_deg:
+    if name != "top" and yaw_deg and not mapping.rectified:
         # the camera of either view is at -height x sin(yaw) along the view's first (image-right) part axis
         centre[:2] += _rot(rotation_deg) @ np.array([-above * math.sin(math.radians(yaw_deg)), 0.0])
     return replace(photo, reference=replace(photo.reference, mapping=replace(mapping, camera_center_mm=centre)))
