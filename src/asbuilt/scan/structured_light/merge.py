@@ -100,7 +100,8 @@ def merge_scans(
     exclude_plane : bool
         Remove each scan's support plane before registering and merging.
     voxel_mm : float, optional
-        Registration sampling (default: 1/100 of the first scan's extent, without its plane).
+        Registration sampling (default: 1/100 of the first scan's extent without its plane, the central
+        98 % of its points).
     rng : Generator, int or None
         Randomness of plane fitting and global registration.
     """
@@ -133,7 +134,10 @@ def merge_scans(
                 raise RegistrationError(f"scan {k}: nothing is left once its support plane is removed")
             kept.append(part)
         clouds = kept
-    extent = float(np.linalg.norm(np.ptp(clouds[0], axis=0)))
+    # the extent of the central 98 % of the points: a few strays the support plane's threshold missed (the
+    # table's far edge) spanned 3x the part in a 320 x 240 scan, and the registration on 3x coarser voxels
+    # missed by up to 17° in 5 of 20 seeds
+    extent = float(np.linalg.norm(np.diff(np.percentile(clouds[0], [1.0, 99.0], axis=0), axis=0)))
     voxel = float(voxel_mm) if voxel_mm is not None else max(extent / 100.0, 1e-3)
     merged = _thin(clouds[0], voxel)
     poses = [Rigid3.identity()]
@@ -149,8 +153,10 @@ def merge_scans(
             starts = fpfh_ransac_candidates(moving, merged, voxel_mm=2.0 * voxel, n_runs=3, rng=gen)
         best = None
         for start in starts:
+            # inliers within one voxel for every candidate: the default, 3 robust sigmas of its own residuals,
+            # counts more of a worse fit's points and can prefer it
             result = refine(moving, target, start, max_correspondence_mm=3.0 * voxel, min_sigma_mm=voxel / 50.0,
-                            start_sigma_mm=0.0)
+                            start_sigma_mm=0.0, inlier_mm=voxel)
             if best is None or result.fitness > best.fitness:
                 best = result
         if best is None or best.fitness < 0.3:
