@@ -562,6 +562,7 @@ def reverse_views(photos: Mapping[str, str | Path], spec: Any, *, calibration: s
         state = flat
         heights = {n: None for n in names}
         depth_range = {n: (0.0, 0.0) for n in names}
+        yaw = part_turn["yaw_deg"] = 0.0  # where the cameras stand matters to the correction only
     views: dict[str, ViewResult] = {}
     for n in names:
         obj, rotation, offset = state[n]
