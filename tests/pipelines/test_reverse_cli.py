@@ -261,7 +261,7 @@ def test_a_part_turned_to_the_rig_is_rebuilt_with_its_cameras_placed_for_the_tur
     """A part turned by 1.5° to cameras mounted square to each other: the front and side cameras stand 17 mm
     aside of where a sticker's mapping puts them (square in front of its face). Placed for the turn the top view
     shows, the views agree and the solid has the part's sizes; taken as hand-held (the old behaviour), the
-    flange's perspective correction moves it sideways and the sizes are off by percents."""
+    flange's perspective correction moves it sideways: the width is 1.4 % off and the volume 5 % short."""
     from asbuilt.pipelines.measure import ReferenceSpec
     from asbuilt.pipelines.reverse import reverse_views
 
