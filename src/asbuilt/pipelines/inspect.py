@@ -231,11 +231,23 @@ def inspect_scan(
     ``ALIGNMENT_SUBSET_POINTS`` finite points is aligned on the points that the clean-up of a random
     subset of that many keeps; the deviations are of the points the clean-up of the whole scan keeps.
     A scan file of at least ``BACKGROUND_CLEANUP_BYTES`` is, when a CPU core is free, read and cleaned
-    up in a second process while this one imports its engines, reads both files, prepares the CAD for
-    distances (all in ``reading``), cleans up the subset (``clean-up``) and aligns (``alignment``);
-    ``clean-up`` then includes the wait for the second process after the alignment. The results are the
-    same either way.
+    up in a second process while this one reads both files, prepares the CAD for distances (both in
+    ``reading``), cleans up the subset (``clean-up``) and aligns (``alignment``); ``clean-up`` then
+    includes the wait for the second process after the alignment. The results are the same either way.
     """
+    from asbuilt.compare import (
+        NominalSurface,
+        deviation_statistics,
+        face_statistics,
+        scan_coverage,
+        signed_distances,
+    )
+    from asbuilt.register import align_scan_to_cad
+    from asbuilt.report.models import InspectionModel
+    from asbuilt.report.provenance import provenance
+    from asbuilt.segment import clean_scan
+    from asbuilt.segment.cloud import StrayTest
+
     start = time.perf_counter()
     timings: dict[str, float] = {}
     gen = np.random.default_rng(rng)
@@ -258,21 +270,6 @@ def inspect_scan(
     cleanup_gen, subset_gen = gen.spawn(2)
     with _cleanup_running(scan_path, units, background=background, remove_plane=remove_plane, crop=crop,
                           rng=cleanup_gen) as cleaned:
-        # the engines are imported once the second process has started (0.8 s here, while its own start takes
-        # the other core)
-        from asbuilt.compare import (
-            NominalSurface,
-            deviation_statistics,
-            face_statistics,
-            scan_coverage,
-            signed_distances,
-        )
-        from asbuilt.register import align_scan_to_cad
-        from asbuilt.report.models import InspectionModel
-        from asbuilt.report.provenance import provenance
-        from asbuilt.segment import clean_scan
-        from asbuilt.segment.cloud import StrayTest
-
         with warnings_module.catch_warnings(record=True) as caught:
             warnings_module.simplefilter("always", AsbuiltWarning)
             scan = _read_scan(scan_path, units)
